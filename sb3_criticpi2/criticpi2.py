@@ -1,0 +1,428 @@
+"""Critic PI2 (Fan, Ba, Guo, Hao): PI2 planning through a learned model, scored by a learned critic."""
+
+import time
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import obs_as_tensor, polyak_update
+from torch.nn import functional as F
+
+from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
+from sb3_criticpi2.planner import PlannerConfig
+from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
+from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
+from sb3_criticpi2.vtrace import vtrace_targets
+
+SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
+
+REWARD_MODELS = ("auto", "known", "learned")
+
+
+class CriticPI2(OffPolicyAlgorithm):
+    """
+    Critic PI2: model-based RL that plans every action with PI2 through a learned delta dynamics model,
+    scoring imagined trajectories with an n-step TD return that bootstraps from a V-trace critic, and
+    trains a fixed-variance Gaussian actor to imitate the planner's expert actions.
+
+    Paper: Fan, Ba, Guo, Hao, "Critic PI2: Master Continuous Planning via Policy Improvement with Path
+    Integrals and Deep Actor-Critic Reinforcement Learning".
+
+    :param policy: The policy model to use (``"MlpPolicy"`` or ``CriticPI2Policy``)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: learning rate of every network (Adam), or a schedule of the progress remaining
+    :param buffer_size: size of the replay buffer
+    :param learning_starts: env steps of uniformly random actions before planning and learning start
+    :param batch_size: minibatch size of every update
+    :param tau: Polyak coefficient of the critic's target network
+    :param gamma: discount factor of the critic and of the imagined trajectories
+    :param train_freq: update the networks every ``train_freq`` steps (or ``(n, "episode")``)
+    :param gradient_steps: updates after each ``train_freq`` (-1: as many as env steps collected)
+    :param n_samples: K, planner candidates per env and iteration
+    :param n_iterations: M, PI2 iterations per env step
+    :param horizon: n, imagined steps before bootstrapping with V (eq. 13)
+    :param temperature: lambda of the path-integral weights (eq. 7)
+    :param init_std: sampling std of the first PI2 iteration, in the normalised action box
+    :param std_decay: factor applied to the sampling std after each iteration
+    :param greedy: execute the best candidate seen instead of the final PI2 mean
+    :param use_critic: score with the n-step TD return + V; False: Monte Carlo over the horizon (ablation)
+    :param train_actor: train the actor by imitation of expert actions; False leaves it at its
+        initialisation (ablation)
+    :param actor_std: the actor's fixed sigma, in the normalised action box
+    :param exploration_noise: std of the Gaussian noise added to the expert action during training
+    :param vtrace_steps: length of the replay sequences used for V-trace targets
+    :param rho_bar: truncation level of the V-trace importance weights
+    :param c_bar: truncation level of the V-trace trace coefficients
+    :param reward_model: ``"auto"`` (known functions when the env id is registered, else learned),
+        ``"known"`` (fail if there are none) or ``"learned"``
+    :param reward_fn: your own ``r(s, a, s')`` on batched tensors in env units (needs ``termination_fn``)
+    :param termination_fn: your own ``done(s')`` on batched tensors
+    :param replay_buffer_class: replay buffer class (must derive from ``CriticPI2ReplayBuffer``)
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer
+    :param policy_kwargs: additional arguments of the policy (``net_arch``, ``activation_fn``, ``plan_in_predict``)
+    :param stats_window_size: window of episodes for the rollout statistics
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param verbose: 0 no output, 1 info, 2 debug
+    :param seed: seed of every random generator (numpy, torch, planner, envs)
+    :param device: device of the networks
+    :param _init_setup_model: whether or not to build the networks on creation
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CriticPI2Policy}
+    policy: CriticPI2Policy
+    replay_buffer: CriticPI2ReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[CriticPI2Policy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 0,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 250,
+        gradient_steps: int = 250,
+        n_samples: int = 128,
+        n_iterations: int = 3,
+        horizon: int = 3,
+        temperature: float = 0.1,
+        init_std: float = 0.5,
+        std_decay: float = 0.5,
+        greedy: bool = True,
+        use_critic: bool = True,
+        train_actor: bool = True,
+        actor_std: float = 0.1,
+        exploration_noise: float = 0.1,
+        vtrace_steps: int = 5,
+        rho_bar: float = 1.0,
+        c_bar: float = 1.0,
+        reward_model: str = "auto",
+        reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
+        replay_buffer_class: type[CriticPI2ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=None,
+            replay_buffer_class=replay_buffer_class or CriticPI2ReplayBuffer,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            support_multi_env=True,
+            supported_action_spaces=(spaces.Box,),
+        )
+        self.n_samples = n_samples
+        self.n_iterations = n_iterations
+        self.horizon = horizon
+        self.temperature = temperature
+        self.init_std = init_std
+        self.std_decay = std_decay
+        self.greedy = greedy
+        self.use_critic = use_critic
+        self.train_actor = train_actor
+        self.actor_std = actor_std
+        self.exploration_noise = exploration_noise
+        self.vtrace_steps = vtrace_steps
+        self.rho_bar = rho_bar
+        self.c_bar = c_bar
+        self.reward_model = reward_model
+        self.reward_fn = reward_fn
+        self.termination_fn = termination_fn
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ set-up
+
+    def planner_config(self) -> PlannerConfig:
+        """:return: the planner settings given to the policy."""
+        return PlannerConfig(
+            n_samples=self.n_samples,
+            n_iterations=self.n_iterations,
+            horizon=self.horizon,
+            temperature=self.temperature,
+            init_std=self.init_std,
+            std_decay=self.std_decay,
+            greedy=self.greedy,
+            use_critic=self.use_critic,
+        )
+
+    def _env_id(self) -> str | None:
+        if self.env is None:
+            return None
+        try:
+            spec = self.env.get_attr("spec", indices=[0])[0]
+        except AttributeError:
+            return None
+        return None if spec is None else spec.id
+
+    def _resolve_reward(self) -> None:
+        """Pick known or learned reward/termination (``reward_model``), once, before any training work."""
+        if self.reward_model not in REWARD_MODELS:
+            raise ValueError(f"reward_model must be one of {REWARD_MODELS}, got {self.reward_model!r}")
+        if (self.reward_fn is None) != (self.termination_fn is None):
+            raise ValueError("Give both reward_fn and termination_fn, or neither")
+        if self.reward_fn is not None:
+            self.reward_model = "known"
+            return
+        if self.reward_model == "learned":
+            return
+        env_id = self._env_id()
+        task = KNOWN_TASKS.get(env_id) if env_id is not None else None
+        if task is None:
+            if self.reward_model == "known":
+                raise ValueError(
+                    f"reward_model='known' but no reward/termination functions are registered for env id {env_id!r}; "
+                    f"registered: {sorted(KNOWN_TASKS)}. Pass reward_fn/termination_fn or use reward_model='learned'."
+                )
+            self.reward_model = "learned"
+            return
+        obs_dim = int(np.prod(self.observation_space.shape))
+        if obs_dim != task.obs_dim:
+            raise ValueError(
+                f"The known reward of {env_id} expects observations of size {task.obs_dim}, "
+                f"but the observation space has shape {self.observation_space.shape}"
+            )
+        self.reward_fn, self.termination_fn = task.reward_fn, task.termination_fn
+        self.reward_model = "known"
+
+    def _check_spaces(self) -> None:
+        obs_space, act_space = self.observation_space, self.action_space
+        if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+            raise ValueError(
+                f"CriticPI2 supports flat (1-D) Box observation spaces only, got {obs_space}. "
+                "Flatten Dict/Tuple observations and use a feature vector instead of images."
+            )
+        if not isinstance(act_space, spaces.Box) or len(act_space.shape) != 1:
+            raise ValueError(f"CriticPI2 supports 1-D Box action spaces only, got {act_space}")
+        if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+            raise ValueError(f"CriticPI2 needs a bounded action space (finite low and high), got {act_space}")
+
+    def _setup_model(self) -> None:
+        self._check_spaces()
+        self._resolve_reward()
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        if not issubclass(self.replay_buffer_class, CriticPI2ReplayBuffer):  # type: ignore[arg-type]
+            raise ValueError(f"replay_buffer_class must derive from CriticPI2ReplayBuffer, got {self.replay_buffer_class}")
+        if self.replay_buffer is None:
+            self.replay_buffer = self.replay_buffer_class(  # type: ignore[misc]
+                self.buffer_size,
+                self.observation_space,
+                self.action_space,
+                device=self.device,
+                n_envs=self.n_envs,
+                **self.replay_buffer_kwargs,
+            )
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space,
+            self.action_space,
+            self.lr_schedule,
+            actor_std=self.actor_std,
+            planner=self.planner_config(),
+            gamma=self.gamma,
+            reward_fn=self.reward_fn,
+            termination_fn=self.termination_fn,
+            **self.policy_kwargs,
+        )
+        self.policy = self.policy.to(self.device)
+        self.policy.seed(self.seed)
+        self._convert_train_freq()
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """
+        Seed python, numpy, torch, the action space and the planner's own generator.
+
+        :param seed: the seed
+        """
+        super().set_random_seed(seed)
+        if getattr(self, "policy", None) is not None:
+            self.policy.seed(seed)
+
+    # ------------------------------------------------------------ collection
+
+    def _sample_action(
+        self,
+        learning_starts: int,
+        action_noise: Any = None,
+        n_envs: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Plan the expert action ``a*`` for every env, add Gaussian exploration noise and hand ``a*`` and
+        ``log mu(a_exec|s)`` to the replay buffer for the next stored transition.
+
+        :return: the action for the env (env units) and the normalised action to store
+        """
+        act_dim = int(np.prod(self.action_space.shape))
+        if self.num_timesteps < learning_starts:
+            executed = np.random.uniform(-1.0, 1.0, size=(n_envs, act_dim)).astype(np.float32)
+            expert = executed
+            log_prob = np.full(n_envs, -act_dim * np.log(2.0), dtype=np.float32)  # uniform on [-1, 1]^A
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            obs = obs_as_tensor(self._last_obs, self.device).float().reshape(n_envs, -1)
+            start = time.perf_counter()
+            result = self.policy.plan(obs, deterministic=False)
+            elapsed_ms = 1000.0 * (time.perf_counter() - start)
+            expert_t = result.action
+            noise_std = self.exploration_noise if self.exploration_noise > 0 else self.actor_std
+            if self.exploration_noise > 0:
+                noise = th.randn(expert_t.shape, generator=self.policy.generator, device=expert_t.device)
+                executed_t = (expert_t + self.exploration_noise * noise).clamp(-1.0, 1.0)
+            else:
+                executed_t = expert_t
+            log_prob = gaussian_log_prob(executed_t, expert_t, noise_std).cpu().numpy()
+            expert = expert_t.cpu().numpy()
+            executed = executed_t.cpu().numpy()
+            self.logger.record_mean("planner/time_ms_per_step", elapsed_ms / n_envs)
+            self.logger.record_mean("planner/expert_score", float(result.score.mean()))
+            self.logger.record_mean("planner/greedy_switch_rate", float(result.greedy_switched.mean()))
+        self.replay_buffer.set_pending(expert, log_prob)
+        return self.policy.unscale_action(executed), executed
+
+    # -------------------------------------------------------------- training
+
+    def _update_normalizers(self) -> None:
+        """Set the input and target statistics of the networks from (up to 100k) stored transitions."""
+        buffer = self.replay_buffer
+        size = buffer.size()
+        obs = buffer.observations[:size].reshape(size * buffer.n_envs, -1)
+        next_obs = buffer.next_observations[:size].reshape(size * buffer.n_envs, -1)
+        rewards = buffer.rewards[:size].reshape(-1)
+        if obs.shape[0] > 100_000:
+            idx = np.random.randint(0, obs.shape[0], size=100_000)
+            obs, next_obs, rewards = obs[idx], next_obs[idx], rewards[idx]
+        if self._vec_normalize_env is not None:
+            obs = self._vec_normalize_env.normalize_obs(obs)
+            next_obs = self._vec_normalize_env.normalize_obs(next_obs)
+            rewards = self._vec_normalize_env.normalize_reward(rewards)
+        obs_t = th.as_tensor(obs, dtype=th.float32, device=self.device)
+        next_t = th.as_tensor(next_obs, dtype=th.float32, device=self.device)
+        self.policy.obs_normalizer.update(obs_t)
+        self.policy.dynamics.delta_normalizer.update(next_t - obs_t)
+        if self.policy.reward_model is not None:
+            self.policy.reward_model.reward_normalizer.update(
+                th.as_tensor(rewards, dtype=th.float32, device=self.device).unsqueeze(-1)
+            )
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        self._update_normalizers()
+        policy = self.policy
+        logs: dict[str, list[float]] = {"dynamics_loss": [], "actor_loss": [], "critic_loss": [], "value": []}
+        if policy.reward_model is not None:
+            logs.update(reward_loss=[], termination_loss=[])
+
+        for _ in range(gradient_steps):
+            seq = self.replay_buffer.sample_sequences(batch_size, self.vtrace_steps, env=self._vec_normalize_env)
+            obs = seq.observations.float()  # (B, n, obs_dim)
+            next_obs = seq.next_observations.float()  # (B, n, obs_dim)
+            obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)
+            batch, n = seq.mask.shape
+
+            # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed.
+            dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
+            loss = dynamics_loss
+            logs["dynamics_loss"].append(dynamics_loss.item())
+            if policy.reward_model is not None:
+                reward_loss, termination_loss = policy.reward_model.loss(
+                    obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
+                )
+                loss = loss + reward_loss + termination_loss
+                logs["reward_loss"].append(reward_loss.item())
+                logs["termination_loss"].append(termination_loss.item())
+
+            # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
+            if self.train_actor:
+                actor_loss = F.mse_loss(policy.actor(obs0), seq.expert_actions[:, 0])
+                loss = loss + actor_loss
+                logs["actor_loss"].append(actor_loss.item())
+
+            # Critic: V-trace targets (eq. 15) over the sequence, target policy = the current actor.
+            with th.no_grad():
+                flat_obs = obs.reshape(batch * n, -1)
+                values = policy.critic_target(flat_obs).view(batch, n)
+                next_values = policy.critic_target(next_obs.reshape(batch * n, -1)).view(batch, n)
+                log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
+                targets = vtrace_targets(
+                    values,
+                    next_values,
+                    seq.rewards,
+                    seq.terminations,
+                    log_pi - seq.behaviour_log_probs,
+                    seq.mask,
+                    self.gamma,
+                    self.rho_bar,
+                    self.c_bar,
+                )
+            predicted = policy.critic(obs0)
+            critic_loss = F.mse_loss(predicted, targets)
+            loss = loss + critic_loss
+            logs["critic_loss"].append(critic_loss.item())
+            logs["value"].append(predicted.mean().item())
+
+            if not th.isfinite(loss):
+                raise RuntimeError(
+                    f"CriticPI2: a training loss became non-finite at {self.num_timesteps} env steps "
+                    f"({ {k: v[-1] for k, v in logs.items() if v} }). Check the env's observations and rewards "
+                    "for NaN/inf, or lower the learning rate."
+                )
+            policy.optimizer.zero_grad()
+            loss.backward()
+            policy.optimizer.step()
+            polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            if values:
+                self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def learn(
+        self: SelfCriticPI2,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "CriticPI2",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfCriticPI2:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []

@@ -1,0 +1,220 @@
+"""
+The PI2 planner with critic-assisted scoring and greedy keep-best (paper Sec. IV-C, eqs. 5-9, 13, 14).
+
+One core serves Critic PI2 and the planning baselines; they differ only in :class:`PlannerConfig`:
+
+- Critic PI2: perturb the first action around the actor, continue with the actor for ``horizon``
+  steps, score with the n-step TD return plus ``V`` (eq. 13), keep the best candidate seen.
+- PI2: perturb open-loop action sequences over the whole horizon, Monte Carlo score (eq. 14).
+- Random shooting MPC: uniform sequences, one iteration, best sequence's first action.
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch as th
+
+StateFn = Callable[[th.Tensor], th.Tensor]
+TransitionFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
+RewardFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """
+    Settings of the planner.
+
+    :param n_samples: K, candidates per env and iteration (the current mean is always one of them)
+    :param n_iterations: M, PI2 iterations per env step
+    :param horizon: imagined steps: ``n`` of the n-step TD score, or ``H`` of Monte Carlo scoring
+    :param temperature: lambda of the path-integral weights ``softmax(-S / lambda)`` (eq. 7)
+    :param init_std: sampling std of the first iteration, in the normalised action box [-1, 1]
+    :param std_decay: factor applied to the std after each iteration
+    :param greedy: return the best candidate seen over all iterations instead of the final mean
+    :param use_critic: bootstrap the score with ``V`` after ``horizon`` steps (eq. 13); else Monte Carlo (eq. 14)
+    :param open_loop: perturb and optimise the whole action sequence (PI2); else only the first
+        action, later ones coming from the actor ("K trajectories with K actors")
+    :param sampling: ``"gaussian"`` around the mean, or ``"uniform"`` over the action box (random shooting)
+    """
+
+    n_samples: int = 128
+    n_iterations: int = 3
+    horizon: int = 3
+    temperature: float = 0.1
+    init_std: float = 0.5
+    std_decay: float = 0.5
+    greedy: bool = True
+    use_critic: bool = True
+    open_loop: bool = False
+    sampling: str = "gaussian"
+
+    def __post_init__(self) -> None:
+        for name in ("n_samples", "n_iterations", "horizon"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"PlannerConfig.{name} must be an integer >= 1, got {value!r}")
+        if not self.temperature > 0:
+            raise ValueError(f"PlannerConfig.temperature must be > 0, got {self.temperature!r}")
+        if not self.init_std >= 0 or not self.std_decay > 0:
+            raise ValueError(f"PlannerConfig needs init_std >= 0 and std_decay > 0, got {self.init_std}, {self.std_decay}")
+        if self.sampling not in ("gaussian", "uniform"):
+            raise ValueError(f"PlannerConfig.sampling must be 'gaussian' or 'uniform', got {self.sampling!r}")
+
+
+class PlanResult(NamedTuple):
+    """What the planner returns for a batch of envs."""
+
+    action: th.Tensor  # expert action a*, normalised: (batch, act_dim)
+    score: th.Tensor  # score of a* (greedy) or the weighted score of the last iteration: (batch,)
+    greedy_switched: th.Tensor  # 1 where the kept best was not the mean of its iteration: (batch,)
+
+
+def pi2_weights(costs: th.Tensor, temperature: float) -> th.Tensor:
+    """
+    Path-integral probabilities of candidates from their costs (eqs. 6-9).
+
+    ``S = (C - min C) / (max C - min C)``, ``w = softmax(-S / lambda)`` over the last dimension.
+    When all costs are equal, ``S = 0`` and the weights are uniform (no division by zero).
+
+    :param costs: ``C = -R``, shape (..., K)
+    :param temperature: lambda
+    :return: weights summing to one over K, shape (..., K)
+    """
+    c_min = costs.min(dim=-1, keepdim=True).values
+    c_range = costs.max(dim=-1, keepdim=True).values - c_min
+    normalised = (costs - c_min) / th.where(c_range > 0, c_range, th.ones_like(c_range))
+    return th.softmax(-normalised / temperature, dim=-1)
+
+
+def imagine_returns(
+    obs: th.Tensor,
+    candidates: th.Tensor,
+    actor: StateFn,
+    dynamics: TransitionFn,
+    reward_fn: RewardFn,
+    termination_fn: StateFn,
+    value_fn: StateFn | None,
+    horizon: int,
+    gamma: float,
+) -> th.Tensor:
+    """
+    Score candidate action sequences by imagined trajectories through the model (eqs. 13, 14).
+
+    ``R = sum_{j<H} gamma^j r_j + gamma^H V(s_H)``; after a predicted termination later rewards and
+    the bootstrap are masked to zero. Steps past the candidates' length take the actor's action.
+
+    :param obs: (B, obs_dim)
+    :param candidates: (B, K, P, act_dim) with P <= horizon
+    :param actor: normalised observation batch -> action mean
+    :param dynamics: (s, a) -> s'
+    :param reward_fn: (s, a, s') -> r, shape (N,)
+    :param termination_fn: s' -> bool, shape (N,)
+    :param value_fn: s -> V(s), shape (N,); None for Monte Carlo scoring
+    :param horizon: number of imagined steps H
+    :param gamma: discount
+    :return: returns R, shape (B, K)
+    """
+    batch, n_samples, n_planned, act_dim = candidates.shape
+    state = obs.unsqueeze(1).expand(batch, n_samples, obs.shape[-1]).reshape(batch * n_samples, -1)  # (B*K, obs)
+    flat = candidates.reshape(batch * n_samples, n_planned, act_dim)  # (B*K, P, A)
+    returns = th.zeros(batch * n_samples, dtype=obs.dtype, device=obs.device)  # (B*K,)
+    alive = th.ones_like(returns)  # (B*K,)
+    discount = 1.0
+    for j in range(horizon):
+        action = flat[:, j] if j < n_planned else actor(state)  # (B*K, A)
+        next_state = dynamics(state, action)  # (B*K, obs)
+        returns = returns + discount * alive * reward_fn(state, action, next_state)
+        alive = alive * (~termination_fn(next_state)).to(alive.dtype)
+        state = next_state
+        discount *= gamma
+    if value_fn is not None:
+        returns = returns + discount * alive * value_fn(state)
+    return returns.view(batch, n_samples)
+
+
+def plan(
+    obs: th.Tensor,
+    actor: StateFn,
+    dynamics: TransitionFn,
+    reward_fn: RewardFn,
+    termination_fn: StateFn,
+    value_fn: StateFn | None,
+    config: PlannerConfig,
+    gamma: float,
+    generator: th.Generator,
+    init_mean: th.Tensor | None = None,
+) -> PlanResult:
+    """
+    Plan the expert action for a batch of observations (Algorithm 1, inner loop).
+
+    All ``B x K`` imagined trajectories of an iteration are one batched computation.
+
+    :param obs: (B, obs_dim)
+    :param actor: s -> action mean in [-1, 1]
+    :param dynamics: (s, a) -> s'
+    :param reward_fn: (s, a, s') -> r
+    :param termination_fn: s' -> bool
+    :param value_fn: s -> V(s) (used only when ``config.use_critic``)
+    :param config: planner settings
+    :param gamma: discount
+    :param generator: the planner's own random generator
+    :param init_mean: starting mean of the sequence, (B, P, act_dim); default: the actor's action
+        for the first step (and zeros for the rest of an open-loop sequence)
+    :return: expert actions and statistics
+    """
+    batch = obs.shape[0]
+    n_planned = config.horizon if config.open_loop else 1
+    n_samples = config.n_samples
+    if init_mean is None:
+        first = actor(obs)  # (B, A)
+        mean = first.new_zeros(batch, n_planned, first.shape[-1])  # (B, P, A)
+        mean[:, 0] = first
+    else:
+        mean = init_mean.clone()
+    act_dim = mean.shape[-1]
+    value = value_fn if config.use_critic else None
+
+    best_score = th.full((batch,), -th.inf, dtype=obs.dtype, device=obs.device)  # (B,)
+    best_action = mean[:, 0].clone()  # (B, A)
+    best_is_mean = th.ones(batch, dtype=th.bool, device=obs.device)  # (B,)
+    rows = th.arange(batch, device=obs.device)
+    std = config.init_std
+    for _ in range(config.n_iterations):
+        shape = (batch, n_samples, n_planned, act_dim)
+        if config.sampling == "uniform":
+            candidates = th.rand(shape, generator=generator, dtype=obs.dtype, device=obs.device) * 2.0 - 1.0
+        else:
+            noise = th.randn(shape, generator=generator, dtype=obs.dtype, device=obs.device)
+            candidates = (mean.unsqueeze(1) + std * noise).clamp(-1.0, 1.0)  # (B, K, P, A)
+            candidates[:, 0] = mean  # eq. 5: the current mean is always a candidate
+        returns = imagine_returns(
+            obs, candidates, actor, dynamics, reward_fn, termination_fn, value, config.horizon, gamma
+        )  # (B, K)
+        # A model that diverged must not poison the update: non-finite scores get the lowest finite
+        # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
+        finite = th.isfinite(returns)  # (B, K)
+        floor = th.where(finite, returns, th.full_like(returns, th.inf)).min(dim=1, keepdim=True).values
+        floor = th.where(th.isfinite(floor), floor, th.zeros_like(floor))
+        returns = th.where(finite, returns, floor.expand_as(returns))
+        keep = finite | ~finite.any(dim=1, keepdim=True)  # (B, K)
+        rank_score = th.where(keep, returns, th.full_like(returns, -th.inf))
+
+        # Greedy keep-best over all iterations.
+        it_score, it_idx = rank_score.max(dim=1)  # (B,), (B,)
+        better = it_score > best_score
+        best_score = th.where(better, it_score, best_score)
+        best_action = th.where(better.unsqueeze(1), candidates[rows, it_idx, 0], best_action)
+        is_mean = (it_idx == 0) & (config.sampling != "uniform")
+        best_is_mean = th.where(better, is_mean, best_is_mean)
+
+        # Path-integral update of the mean (eqs. 6-9), cost C = -R.
+        weights = pi2_weights(-returns, config.temperature) * keep  # (B, K)
+        weights = weights / weights.sum(dim=1, keepdim=True)
+        mean = th.einsum("bk,bkpa->bpa", weights, candidates)  # (B, P, A)
+        weighted_score = (weights * returns).sum(dim=1)  # (B,)
+        std *= config.std_decay
+
+    if config.greedy:
+        return PlanResult(best_action, best_score, (~best_is_mean).to(obs.dtype))
+    return PlanResult(mean[:, 0], weighted_score, th.zeros(batch, dtype=obs.dtype, device=obs.device))

@@ -1,0 +1,382 @@
+"""Networks of Critic PI2 and the policy that holds them and plans with them."""
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
+from sb3_criticpi2.rewards import RewardFn, TerminationFn
+
+
+def mlp(in_dim: int, out_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> nn.Sequential:
+    """
+    A plain MLP.
+
+    :param in_dim: input size
+    :param out_dim: output size
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation after every hidden layer
+    :return: the network
+    """
+    layers: list[nn.Module] = []
+    last = in_dim
+    for size in net_arch:
+        layers += [nn.Linear(last, size), activation_fn()]
+        last = size
+    layers.append(nn.Linear(last, out_dim))
+    return nn.Sequential(*layers)
+
+
+class Normalizer(nn.Module):
+    """
+    Per-dimension mean and std of replay data, saved with the policy.
+
+    :param dim: number of features
+    :param min_std: floor of the std, so constant features do not blow up
+    """
+
+    def __init__(self, dim: int, min_std: float = 1e-4):
+        super().__init__()
+        self.min_std = min_std
+        self.register_buffer("mean", th.zeros(dim))
+        self.register_buffer("std", th.ones(dim))
+
+    def update(self, data: th.Tensor) -> None:
+        """
+        Set the statistics from a batch of data.
+
+        :param data: (N, dim)
+        """
+        self.mean.copy_(data.mean(dim=0))
+        self.std.copy_(data.std(dim=0, unbiased=False).clamp_min(self.min_std) if data.shape[0] > 1 else self.std)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return (x - self.mean) / self.std
+
+    def inverse(self, x: th.Tensor) -> th.Tensor:
+        return x * self.std + self.mean
+
+
+class DynamicsModel(nn.Module):
+    """
+    Delta dynamics ``s' = s + f_theta(s, a)`` (paper eq. 12), with normalised inputs and targets.
+
+    :param obs_dim: observation size
+    :param act_dim: action size (actions are normalised to [-1, 1])
+    :param obs_normalizer: normaliser of observations, shared with the other networks
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        obs_normalizer: Normalizer,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+    ):
+        super().__init__()
+        self.obs_normalizer = obs_normalizer
+        self.delta_normalizer = Normalizer(obs_dim, min_std=1e-6)
+        self.net = mlp(obs_dim + act_dim, obs_dim, net_arch, activation_fn)
+
+    def normalised_delta(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """:return: the predicted normalised delta, (N, obs_dim)."""
+        return self.net(th.cat([self.obs_normalizer(obs), action], dim=-1))
+
+    def forward(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """:return: the predicted next observation, (N, obs_dim)."""
+        return obs + self.delta_normalizer.inverse(self.normalised_delta(obs, action))
+
+    def loss(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        """:return: MSE between predicted and true normalised deltas."""
+        target = self.delta_normalizer(next_obs - obs)
+        return F.mse_loss(self.normalised_delta(obs, action), target)
+
+
+class RewardModel(nn.Module):
+    """
+    Learned reward ``r(s, a, s')`` and termination classifier ``done(s')`` for envs without known functions.
+
+    :param obs_dim: observation size
+    :param act_dim: action size
+    :param obs_normalizer: shared observation normaliser
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        obs_normalizer: Normalizer,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+    ):
+        super().__init__()
+        self.obs_normalizer = obs_normalizer
+        self.reward_normalizer = Normalizer(1)
+        self.reward_net = mlp(2 * obs_dim + act_dim, 1, net_arch, activation_fn)
+        self.termination_net = mlp(obs_dim, 1, net_arch, activation_fn)
+
+    def _reward_features(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        return th.cat([self.obs_normalizer(obs), action, self.obs_normalizer(next_obs)], dim=-1)
+
+    def reward(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        """:return: predicted rewards, (N,)."""
+        out = self.reward_net(self._reward_features(obs, action, next_obs))
+        return self.reward_normalizer.inverse(out).squeeze(-1)
+
+    def terminated(self, next_obs: th.Tensor) -> th.Tensor:
+        """:return: predicted terminations, bool (N,)."""
+        return self.termination_net(self.obs_normalizer(next_obs)).squeeze(-1) > 0.0
+
+    def loss(
+        self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor, reward: th.Tensor, termination: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """:return: MSE on normalised rewards and binary cross-entropy on terminations."""
+        pred = self.reward_net(self._reward_features(obs, action, next_obs)).squeeze(-1)
+        reward_loss = F.mse_loss(pred, self.reward_normalizer(reward.unsqueeze(-1)).squeeze(-1))
+        logits = self.termination_net(self.obs_normalizer(next_obs)).squeeze(-1)
+        termination_loss = F.binary_cross_entropy_with_logits(logits, termination)
+        return reward_loss, termination_loss
+
+
+class Actor(nn.Module):
+    """
+    Fixed-variance Gaussian actor ``pi(a|s) = N(mu_phi(s), sigma^2 I)`` with a tanh mean in [-1, 1].
+
+    :param obs_dim: observation size
+    :param act_dim: action size
+    :param obs_normalizer: shared observation normaliser
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation
+    :param std: the fixed sigma
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        obs_normalizer: Normalizer,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+        std: float,
+    ):
+        super().__init__()
+        self.obs_normalizer = obs_normalizer
+        self.std = std
+        self.net = mlp(obs_dim, act_dim, net_arch, activation_fn)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """:return: the mean action, (N, act_dim)."""
+        return th.tanh(self.net(self.obs_normalizer(obs)))
+
+    def log_prob(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """:return: ``log pi(a|s)`` under the fixed-sigma Gaussian, summed over action dims, (N,)."""
+        return gaussian_log_prob(action, self(obs), self.std)
+
+
+class ValueCritic(nn.Module):
+    """
+    State-value critic ``V_psi(s)``.
+
+    :param obs_dim: observation size
+    :param obs_normalizer: shared observation normaliser
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation
+    """
+
+    def __init__(self, obs_dim: int, obs_normalizer: Normalizer, net_arch: list[int], activation_fn: type[nn.Module]):
+        super().__init__()
+        self.obs_normalizer = obs_normalizer
+        self.net = mlp(obs_dim, 1, net_arch, activation_fn)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """:return: ``V(s)``, (N,)."""
+        return self.net(self.obs_normalizer(obs)).squeeze(-1)
+
+
+def gaussian_log_prob(action: th.Tensor, mean: th.Tensor, std: float) -> th.Tensor:
+    """
+    Log-density of a diagonal Gaussian with one std for every dimension.
+
+    :param action: (..., act_dim)
+    :param mean: (..., act_dim)
+    :param std: the std
+    :return: (...,)
+    """
+    var = std**2
+    return (-((action - mean) ** 2) / (2 * var) - 0.5 * np.log(2 * np.pi * var)).sum(dim=-1)
+
+
+class CriticPI2Policy(BasePolicy):
+    """
+    Policy of Critic PI2: dynamics model, actor, V critic (with target), optional learned reward and
+    termination, and the PI2 planner that runs in ``predict``.
+
+    :param observation_space: Observation space (flat Box)
+    :param action_space: Action space (bounded Box)
+    :param lr_schedule: Learning rate schedule
+    :param net_arch: hidden layers of every network
+    :param activation_fn: activation function
+    :param actor_std: the actor's fixed sigma, in the normalised action box
+    :param planner: planner settings (set by the algorithm)
+    :param gamma: discount used to score imagined trajectories
+    :param reward_fn: known ``r(s, a, s')`` in env units, or None to learn the reward
+    :param termination_fn: known ``done(s')``, or None to learn it
+    :param plan_in_predict: plan in ``predict``; False gives the actor-only fast path
+    :param optimizer_class: optimizer
+    :param optimizer_kwargs: optimizer arguments besides the learning rate
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.SiLU,
+        actor_std: float = 0.1,
+        planner: PlannerConfig | None = None,
+        gamma: float = 0.99,
+        reward_fn: RewardFn | None = None,
+        termination_fn: TerminationFn | None = None,
+        plan_in_predict: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+            normalize_images=False,
+        )
+        if (reward_fn is None) != (termination_fn is None):
+            raise ValueError("Give both reward_fn and termination_fn, or neither (to learn both)")
+        self.net_arch = [256, 256] if net_arch is None else list(net_arch)
+        self.activation_fn = activation_fn
+        self.actor_std = actor_std
+        self.planner_config = planner or PlannerConfig()
+        self.gamma = gamma
+        self.reward_fn = reward_fn
+        self.termination_fn = termination_fn
+        self.plan_in_predict = plan_in_predict
+        self.generator = th.Generator()
+        self.generator.manual_seed(0)
+        self._eval_seed = 0
+        self._eval_generator = th.Generator()
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        obs_dim = int(np.prod(self.observation_space.shape))
+        act_dim = int(np.prod(self.action_space.shape))
+        args = (self.net_arch, self.activation_fn)
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.dynamics = DynamicsModel(obs_dim, act_dim, self.obs_normalizer, *args)
+        self.actor = Actor(obs_dim, act_dim, self.obs_normalizer, *args, std=self.actor_std)
+        self.critic = ValueCritic(obs_dim, self.obs_normalizer, *args)
+        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, *args)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.reward_model = RewardModel(obs_dim, act_dim, self.obs_normalizer, *args) if self.reward_fn is None else None
+        low = th.as_tensor(self.action_space.low, dtype=th.float32)
+        high = th.as_tensor(self.action_space.high, dtype=th.float32)
+        self.register_buffer("action_low", low, persistent=False)
+        self.register_buffer("action_high", high, persistent=False)
+        # One optimizer over every trainable module: their losses touch disjoint parameters.
+        params = [p for name, p in self.named_parameters() if not name.startswith("critic_target.")]
+        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                actor_std=self.actor_std,
+                planner=self.planner_config,
+                gamma=self.gamma,
+                reward_fn=self.reward_fn,
+                termination_fn=self.termination_fn,
+                plan_in_predict=self.plan_in_predict,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                lr_schedule=self._dummy_schedule,
+            )
+        )
+        return data
+
+    def seed(self, seed: int | None) -> None:
+        """
+        Seed the planner's generators: the running one (exploration, ``deterministic=False``) and the
+        fixed one that ``deterministic=True`` restarts at every call.
+
+        :param seed: the seed (None leaves the generators as they are)
+        """
+        if seed is None:
+            return
+        self.generator.manual_seed(seed)
+        self._eval_seed = seed
+
+    def unscale_action_tensor(self, action: th.Tensor) -> th.Tensor:
+        """:return: the action mapped from [-1, 1] to the env's bounds."""
+        return self.action_low + 0.5 * (action + 1.0) * (self.action_high - self.action_low)
+
+    def _reward(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        if self.reward_fn is not None:
+            return self.reward_fn(obs, self.unscale_action_tensor(action), next_obs).to(obs.dtype)
+        assert self.reward_model is not None
+        return self.reward_model.reward(obs, action, next_obs)
+
+    def _terminated(self, next_obs: th.Tensor) -> th.Tensor:
+        if self.termination_fn is not None:
+            return self.termination_fn(next_obs).bool()
+        assert self.reward_model is not None
+        return self.reward_model.terminated(next_obs)
+
+    def plan(self, obs: th.Tensor, deterministic: bool = False) -> PlanResult:
+        """
+        Run the PI2 planner on a batch of observations.
+
+        :param obs: (n_envs, obs_dim), float32
+        :param deterministic: restart the planner's noise from a fixed seed, so the result depends on
+            the observation and the weights only
+        :return: expert actions in [-1, 1] and planner statistics
+        """
+        if deterministic:
+            self._eval_generator.manual_seed(self._eval_seed)
+            generator = self._eval_generator
+        else:
+            generator = self.generator
+        with th.inference_mode():
+            return plan(
+                obs.float(),
+                self.actor,
+                self.dynamics,
+                self._reward,
+                self._terminated,
+                self.critic,
+                self.planner_config,
+                self.gamma,
+                generator,
+            )
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(obs, deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        assert isinstance(observation, th.Tensor)
+        obs = observation.float().reshape(observation.shape[0], -1)
+        if not self.plan_in_predict:
+            return self.actor(obs)
+        return self.plan(obs, deterministic).action
