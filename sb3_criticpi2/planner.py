@@ -144,6 +144,7 @@ def plan(
     gamma: float,
     generator: th.Generator,
     init_mean: th.Tensor | None = None,
+    noise: th.Tensor | None = None,
 ) -> PlanResult:
     """
     Plan the expert action for a batch of observations (Algorithm 1, inner loop).
@@ -161,6 +162,8 @@ def plan(
     :param generator: the planner's own random generator
     :param init_mean: starting mean of the sequence, (B, P, act_dim); default: the actor's action
         for the first step (and zeros for the rest of an open-loop sequence)
+    :param noise: pre-drawn standard sampling noise, (M, B, K, P, act_dim) (standard normal, or uniform
+        on [0, 1) for uniform sampling); default: drawn from ``generator``
     :return: expert actions and statistics
     """
     batch = obs.shape[0]
@@ -180,13 +183,17 @@ def plan(
     best_is_mean = th.ones(batch, dtype=th.bool, device=obs.device)  # (B,)
     rows = th.arange(batch, device=obs.device)
     std = config.init_std
-    for _ in range(config.n_iterations):
-        shape = (batch, n_samples, n_planned, act_dim)
+    shape = (config.n_iterations, batch, n_samples, n_planned, act_dim)
+    if noise is None:
+        draw = th.rand if config.sampling == "uniform" else th.randn
+        noise = draw(shape, generator=generator, dtype=obs.dtype, device=obs.device)  # (M, B, K, P, A)
+    elif noise.shape != shape:
+        raise ValueError(f"noise must have shape {shape} (M, B, K, P, A), got {tuple(noise.shape)}")
+    for m in range(config.n_iterations):
         if config.sampling == "uniform":
-            candidates = th.rand(shape, generator=generator, dtype=obs.dtype, device=obs.device) * 2.0 - 1.0
+            candidates = noise[m] * 2.0 - 1.0  # (B, K, P, A)
         else:
-            noise = th.randn(shape, generator=generator, dtype=obs.dtype, device=obs.device)
-            candidates = (mean.unsqueeze(1) + std * noise).clamp(-1.0, 1.0)  # (B, K, P, A)
+            candidates = (mean.unsqueeze(1) + std * noise[m]).clamp(-1.0, 1.0)  # (B, K, P, A)
             candidates[:, 0] = mean  # eq. 5: the current mean is always a candidate
         returns = imagine_returns(
             obs, candidates, actor, dynamics, reward_fn, termination_fn, value, config.horizon, gamma

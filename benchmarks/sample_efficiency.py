@@ -1,0 +1,130 @@
+"""
+Sample efficiency of Critic PI2: seeds x envs, deterministic evaluation at fixed env steps, steps-to-threshold table.
+
+Example::
+
+    python benchmarks/sample_efficiency.py --envs InvertedPendulum-v5 --seeds 0 1 2 3 4 --n-jobs 2 \
+        --output benchmarks/results/sample_efficiency_ip.json
+
+Each run is a separate process with ``torch.set_num_threads(1)``. Hyperparameters come from
+``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``.
+"""
+
+import argparse
+import ast
+import json
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+THRESHOLDS = {"InvertedPendulum-v5": 1000.0, "InvertedDoublePendulum-v5": 9300.0}
+# Evaluation points: dense where the bars are, sparse later (an evaluation of 5 full episodes plans 5,000 steps).
+SCHEDULES = {
+    "InvertedPendulum-v5": [250, 500, 750, 1000, 1250, 1500, 1750, 2000, 3000, 5000, 10_000],
+    "InvertedDoublePendulum-v5": [500, 1000, 1500, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 10_000, 15_000, 20_000],
+}
+HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml"
+
+
+def load_hyperparams(env_id: str, overrides: dict) -> dict:
+    with open(HYPERPARAMS) as f:
+        config = yaml.safe_load(f)
+    if env_id not in config:
+        raise KeyError(f"{HYPERPARAMS} has no entry for {env_id!r}; entries: {sorted(config)}")
+    params = dict(config[env_id])
+    params.update(overrides)
+    for key in ("n_timesteps", "policy", "n_envs"):
+        params.pop(key, None)
+    if "train_freq" in params and isinstance(params["train_freq"], list):
+        params["train_freq"] = tuple(params["train_freq"])
+    return params
+
+
+def run_one(job: tuple[str, int, list[int], dict, int]) -> dict:
+    env_id, seed, schedule, overrides, n_eval_episodes = job
+    import gymnasium as gym
+    import torch
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_criticpi2 import CriticPI2
+
+    torch.set_num_threads(1)
+    params = load_hyperparams(env_id, overrides)
+    env = gym.make(env_id)
+    eval_env = Monitor(gym.make(env_id))
+    eval_env.reset(seed=10_000 + seed)
+    model = CriticPI2("MlpPolicy", env, seed=seed, **params)
+    returns, times = [], []
+    start = time.perf_counter()
+    for step in schedule:
+        model.learn(step - model.num_timesteps, reset_num_timesteps=False)
+        mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=n_eval_episodes, deterministic=True)
+        returns.append(float(mean))
+        times.append(time.perf_counter() - start)
+        print(f"{env_id} seed {seed} step {step}: {mean:.1f} ({times[-1]:.0f}s)", flush=True)
+    return {"env": env_id, "seed": seed, "steps": schedule, "returns": returns, "wall_s": times}
+
+
+def steps_to(result: dict, threshold: float) -> int | None:
+    for step, ret in zip(result["steps"], result["returns"], strict=True):
+        if ret >= threshold:
+            return step
+    return None
+
+
+def table(results: list[dict]) -> str:
+    lines = ["| env | seed | first step >= threshold | return at last step | returns |", "|---|---|---|---|---|"]
+    for r in sorted(results, key=lambda r: (r["env"], r["seed"])):
+        hit = steps_to(r, THRESHOLDS.get(r["env"], np.inf))
+        series = ", ".join(f"{s}:{v:.0f}" for s, v in zip(r["steps"], r["returns"], strict=True))
+        lines.append(
+            f"| {r['env']} | {r['seed']} | {hit if hit is not None else 'not reached'} | {r['returns'][-1]:.0f} | {series} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=list(SCHEDULES))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--n-jobs", type=int, default=2)
+    parser.add_argument("--n-eval-episodes", type=int, default=5)
+    parser.add_argument("--max-steps", type=int, default=None, help="cut every schedule at this many env steps")
+    parser.add_argument("--params", nargs="*", default=[], help="hyperparameter overrides, key:value")
+    parser.add_argument("--output", type=str, default=None, help="write the results as JSON here")
+    args = parser.parse_args()
+
+    overrides = {}
+    for item in args.params:
+        key, value = item.split(":", 1)
+        try:
+            overrides[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            overrides[key] = value
+    for env_id in args.envs:
+        if env_id not in SCHEDULES:
+            raise SystemExit(f"Unknown env {env_id!r}; choose from {sorted(SCHEDULES)}")
+    jobs = []
+    for env_id in args.envs:
+        schedule = [s for s in SCHEDULES[env_id] if args.max_steps is None or s <= args.max_steps]
+        jobs += [(env_id, seed, schedule, overrides, args.n_eval_episodes) for seed in args.seeds]
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with mp.get_context("spawn").Pool(args.n_jobs) as pool:
+        results = pool.map(run_one, jobs, chunksize=1)
+    print(table(results))
+    for env_id in args.envs:
+        hits = [steps_to(r, THRESHOLDS[env_id]) for r in results if r["env"] == env_id]
+        print(f"{env_id}: threshold {THRESHOLDS[env_id]} reached by {sum(h is not None for h in hits)}/{len(hits)} seeds at {hits}")
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.output, "w") as f:
+            json.dump({"overrides": overrides, "results": results}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

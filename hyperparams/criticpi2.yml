@@ -1,0 +1,30 @@
+# Critic PI2 (rl-zoo3 format: env-id keys, n_timesteps, policy, constructor arguments).
+# These are the class defaults written out; they are the settings the README's figures were measured with.
+default: &default
+  policy: "MlpPolicy"
+  learning_rate: 0.001
+  batch_size: 256
+  learning_starts: 0
+  train_freq: 250
+  gradient_steps: 250
+  tau: 0.005
+  gamma: 0.99
+  n_samples: 128
+  n_iterations: 3
+  horizon: 3
+  temperature: 0.1
+  init_std: 0.5
+  std_decay: 0.5
+  actor_std: 0.1
+  exploration_noise: 0.1
+  vtrace_steps: 5
+  rho_bar: 1.0
+  c_bar: 1.0
+
+InvertedPendulum-v5:
+  <<: *default
+  n_timesteps: 10000
+
+InvertedDoublePendulum-v5:
+  <<: *default
+  n_timesteps: 20000

@@ -1,0 +1,118 @@
+import pytest
+import torch as th
+
+from sb3_criticpi2.planner import PlannerConfig, imagine_returns, pi2_weights, plan
+
+TARGET = 0.6
+
+
+def toy_problem():
+    """1-D point: s' = s + 0.5 a, reward -(s' - 0.6)^2, no termination, V = 0. From s, a* = 2 (0.6 - s)."""
+
+    def actor(s):
+        return th.zeros(s.shape[0], 1)
+
+    def dynamics(s, a):
+        return s + 0.5 * a
+
+    def reward(s, a, s2):
+        return -((s2[:, 0] - TARGET) ** 2)
+
+    def terminated(s2):
+        return th.zeros(s2.shape[0], dtype=th.bool)
+
+    def value(s):
+        return th.zeros(s.shape[0])
+
+    return actor, dynamics, reward, terminated, value
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+def test_planned_action_beats_actor_and_approaches_optimum(greedy):
+    actor, dynamics, reward, terminated, value = toy_problem()
+    obs = th.tensor([[0.0], [0.2], [0.5]])
+    optimum = (2 * (TARGET - obs)).clamp(-1, 1)  # (3, 1); for s = 0 the bound binds
+    config = PlannerConfig(n_samples=256, n_iterations=4, horizon=1, greedy=greedy)
+    result = plan(obs, actor, dynamics, reward, terminated, value, config, 0.99, th.Generator().manual_seed(0))
+    def score(a):
+        return reward(obs, a, dynamics(obs, a))
+
+    assert (score(result.action) > score(actor(obs))).all()
+    assert th.allclose(result.action, optimum, atol=0.05)
+
+
+def test_equal_costs_give_uniform_finite_weights():
+    weights = pi2_weights(th.full((2, 7), 3.0), temperature=0.1)
+    assert th.isfinite(weights).all()
+    assert th.allclose(weights, th.full((2, 7), 1 / 7))
+    # And the planner still returns finite actions when every candidate scores the same.
+    actor, dynamics, _, terminated, value = toy_problem()
+    config = PlannerConfig(n_samples=16, n_iterations=3, horizon=2, greedy=False)
+    flat = lambda s, a, s2: th.ones(s.shape[0])  # noqa: E731
+    result = plan(th.zeros(4, 1), actor, dynamics, flat, terminated, value, config, 0.99, th.Generator().manual_seed(1))
+    assert th.isfinite(result.action).all()
+
+
+def test_weights_follow_eq_9():
+    costs = th.tensor([[0.0, 1.0, 2.0, 4.0]])
+    expected = th.softmax(-(costs - 0.0) / 4.0 / 0.5, dim=-1)
+    assert th.allclose(pi2_weights(costs, 0.5), expected)
+
+
+def test_greedy_returns_best_candidate_seen():
+    actor, dynamics, reward, terminated, value = toy_problem()
+    seen_actions, seen_rewards = [], []
+
+    def recording_reward(s, a, s2):
+        r = reward(s, a, s2)
+        seen_actions.append(a.clone())
+        seen_rewards.append(r.clone())
+        return r
+
+    obs = th.tensor([[0.1]])
+    config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, greedy=True, temperature=1.0)
+    result = plan(obs, actor, dynamics, recording_reward, terminated, value, config, 0.99, th.Generator().manual_seed(3))
+    actions, rewards = th.cat(seen_actions), th.cat(seen_rewards)
+    best = rewards.argmax()
+    assert th.allclose(result.action[0], actions[best])
+    assert result.score.item() == pytest.approx(rewards[best].item())
+
+
+def test_batch_of_envs_equals_each_env_alone():
+    th.manual_seed(0)
+    nets = [th.nn.Linear(3, 1), th.nn.Linear(4, 3), th.nn.Linear(3, 1)]
+    actor = lambda s: th.tanh(nets[0](s))  # noqa: E731
+    dynamics = lambda s, a: s + 0.1 * th.tanh(nets[1](th.cat([s, a], dim=1)))  # noqa: E731
+    reward = lambda s, a, s2: -(s2**2).sum(dim=1)  # noqa: E731
+    terminated = lambda s2: s2[:, 0].abs() > 2.0  # noqa: E731
+    value = lambda s: nets[2](s).squeeze(-1)  # noqa: E731
+    config = PlannerConfig(n_samples=64, n_iterations=3, horizon=3)
+    obs = th.randn(5, 3)
+    noise = th.randn(3, 5, 64, 1, 1, generator=th.Generator().manual_seed(7))
+    with th.no_grad():
+        batched = plan(obs, actor, dynamics, reward, terminated, value, config, 0.99, th.Generator(), noise=noise)
+        for b in range(5):
+            alone = plan(obs[b : b + 1], actor, dynamics, reward, terminated, value, config, 0.99, th.Generator(),
+                         noise=noise[:, b : b + 1])
+            assert th.allclose(alone.action, batched.action[b : b + 1], atol=1e-6)
+            assert th.allclose(alone.score, batched.score[b : b + 1], atol=1e-5)
+
+
+def test_termination_masks_later_rewards_and_bootstrap():
+    dynamics = lambda s, a: s + 1.0  # noqa: E731
+    reward = lambda s, a, s2: th.ones(s.shape[0])  # noqa: E731
+    terminated = lambda s2: s2[:, 0] >= 2.0  # noqa: E731 - terminates on the second step from s = 0
+    value = lambda s: th.full((s.shape[0],), 100.0)  # noqa: E731
+    actor = lambda s: th.zeros(s.shape[0], 1)  # noqa: E731
+    returns = imagine_returns(th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, terminated, value, 4, 0.5)
+    assert returns.item() == pytest.approx(1.0 + 0.5)
+    alive = imagine_returns(th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, lambda s2: s2[:, 0] > 99,
+                            value, 2, 0.5)
+    assert alive.item() == pytest.approx(1.0 + 0.5 + 0.25 * 100.0)
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="n_samples"):
+        PlannerConfig(n_samples=0)
+    with pytest.raises(ValueError, match="temperature"):
+        PlannerConfig(temperature=0.0)
