@@ -48,9 +48,7 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         handle_timeout_termination: bool = True,
     ):
         if optimize_memory_usage or not handle_timeout_termination:
-            raise ValueError(
-                "CriticPI2ReplayBuffer needs optimize_memory_usage=False and handle_timeout_termination=True"
-            )
+            raise ValueError("CriticPI2ReplayBuffer needs optimize_memory_usage=False and handle_timeout_termination=True")
         super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, True)
         self.expert_actions = np.zeros_like(self.actions)
         self.behaviour_log_probs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)

@@ -57,6 +57,8 @@ class CriticPI2(OffPolicyAlgorithm):
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param rho_bar: truncation level of the V-trace importance weights
     :param c_bar: truncation level of the V-trace trace coefficients
+    :param vtrace_target: target policy of V-trace: ``"actor"`` (the current actor, as in the paper) or
+        ``"behaviour"`` (importance ratios of 1: n-step TD of the policy that collected the data, the planner)
     :param reward_model: ``"auto"`` (known functions when the env id is registered, else learned),
         ``"known"`` (fail if there are none) or ``"learned"``
     :param reward_fn: your own ``r(s, a, s')`` on batched tensors in env units (needs ``termination_fn``)
@@ -102,6 +104,7 @@ class CriticPI2(OffPolicyAlgorithm):
         vtrace_steps: int = 5,
         rho_bar: float = 1.0,
         c_bar: float = 1.0,
+        vtrace_target: str = "actor",
         reward_model: str = "auto",
         reward_fn: RewardFn | None = None,
         termination_fn: TerminationFn | None = None,
@@ -153,6 +156,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.vtrace_steps = vtrace_steps
         self.rho_bar = rho_bar
         self.c_bar = c_bar
+        self.vtrace_target = vtrace_target
         self.reward_model = reward_model
         self.reward_fn = reward_fn
         self.termination_fn = termination_fn
@@ -226,6 +230,8 @@ class CriticPI2(OffPolicyAlgorithm):
             raise ValueError(f"CriticPI2 needs a bounded action space (finite low and high), got {act_space}")
 
     def _setup_model(self) -> None:
+        if self.vtrace_target not in ("actor", "behaviour"):
+            raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         self._check_spaces()
         self._resolve_reward()
         self._setup_lr_schedule()
@@ -371,13 +377,17 @@ class CriticPI2(OffPolicyAlgorithm):
                 flat_obs = obs.reshape(batch * n, -1)
                 values = policy.critic_target(flat_obs).view(batch, n)
                 next_values = policy.critic_target(next_obs.reshape(batch * n, -1)).view(batch, n)
-                log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
+                if self.vtrace_target == "actor":
+                    log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
+                    log_rhos = log_pi - seq.behaviour_log_probs
+                else:
+                    log_rhos = th.zeros_like(seq.rewards)
                 targets = vtrace_targets(
                     values,
                     next_values,
                     seq.rewards,
                     seq.terminations,
-                    log_pi - seq.behaviour_log_probs,
+                    log_rhos,
                     seq.mask,
                     self.gamma,
                     self.rho_bar,

@@ -233,6 +233,7 @@ class CriticPI2Policy(BasePolicy):
     :param reward_fn: known ``r(s, a, s')`` in env units, or None to learn the reward
     :param termination_fn: known ``done(s')``, or None to learn it
     :param plan_in_predict: plan in ``predict``; False gives the actor-only fast path
+    :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer arguments besides the learning rate
     """
@@ -250,6 +251,7 @@ class CriticPI2Policy(BasePolicy):
         reward_fn: RewardFn | None = None,
         termination_fn: TerminationFn | None = None,
         plan_in_predict: bool = True,
+        planner_seed: int = 0,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ):
@@ -272,9 +274,9 @@ class CriticPI2Policy(BasePolicy):
         self.termination_fn = termination_fn
         self.plan_in_predict = plan_in_predict
         self.generator = th.Generator()
-        self.generator.manual_seed(0)
-        self._eval_seed = 0
         self._eval_generator = th.Generator()
+        self.planner_seed = planner_seed
+        self.seed(planner_seed)
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -299,6 +301,7 @@ class CriticPI2Policy(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
+        data.pop("normalize_images", None)
         data.update(
             dict(
                 net_arch=self.net_arch,
@@ -309,6 +312,7 @@ class CriticPI2Policy(BasePolicy):
                 reward_fn=self.reward_fn,
                 termination_fn=self.termination_fn,
                 plan_in_predict=self.plan_in_predict,
+                planner_seed=self.planner_seed,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
                 lr_schedule=self._dummy_schedule,
@@ -326,7 +330,7 @@ class CriticPI2Policy(BasePolicy):
         if seed is None:
             return
         self.generator.manual_seed(seed)
-        self._eval_seed = seed
+        self.planner_seed = seed
 
     def unscale_action_tensor(self, action: th.Tensor) -> th.Tensor:
         """:return: the action mapped from [-1, 1] to the env's bounds."""
@@ -354,7 +358,7 @@ class CriticPI2Policy(BasePolicy):
         :return: expert actions in [-1, 1] and planner statistics
         """
         if deterministic:
-            self._eval_generator.manual_seed(self._eval_seed)
+            self._eval_generator.manual_seed(self.planner_seed)
             generator = self._eval_generator
         else:
             generator = self.generator

@@ -34,6 +34,7 @@ def test_planned_action_beats_actor_and_approaches_optimum(greedy):
     optimum = (2 * (TARGET - obs)).clamp(-1, 1)  # (3, 1); for s = 0 the bound binds
     config = PlannerConfig(n_samples=256, n_iterations=4, horizon=1, greedy=greedy)
     result = plan(obs, actor, dynamics, reward, terminated, value, config, 0.99, th.Generator().manual_seed(0))
+
     def score(a):
         return reward(obs, a, dynamics(obs, a))
 
@@ -92,8 +93,18 @@ def test_batch_of_envs_equals_each_env_alone():
     with th.no_grad():
         batched = plan(obs, actor, dynamics, reward, terminated, value, config, 0.99, th.Generator(), noise=noise)
         for b in range(5):
-            alone = plan(obs[b : b + 1], actor, dynamics, reward, terminated, value, config, 0.99, th.Generator(),
-                         noise=noise[:, b : b + 1])
+            alone = plan(
+                obs[b : b + 1],
+                actor,
+                dynamics,
+                reward,
+                terminated,
+                value,
+                config,
+                0.99,
+                th.Generator(),
+                noise=noise[:, b : b + 1],
+            )
             assert th.allclose(alone.action, batched.action[b : b + 1], atol=1e-6)
             assert th.allclose(alone.score, batched.score[b : b + 1], atol=1e-5)
 
@@ -106,8 +117,9 @@ def test_termination_masks_later_rewards_and_bootstrap():
     actor = lambda s: th.zeros(s.shape[0], 1)  # noqa: E731
     returns = imagine_returns(th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, terminated, value, 4, 0.5)
     assert returns.item() == pytest.approx(1.0 + 0.5)
-    alive = imagine_returns(th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, lambda s2: s2[:, 0] > 99,
-                            value, 2, 0.5)
+    alive = imagine_returns(
+        th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, lambda s2: s2[:, 0] > 99, value, 2, 0.5
+    )
     assert alive.item() == pytest.approx(1.0 + 0.5 + 0.25 * 100.0)
 
 

@@ -82,7 +82,9 @@ def test_unit_ratios_give_n_step_return(bars):
     values[:, 1:] = next_values[:, :-1]
     log_rhos = np.zeros_like(values)
     expected = n_step_return(rewards, next_values, terms, mask, 0.99)
-    got = vtrace_targets(*as_t(values, next_values, rewards, terms, log_rhos, mask), gamma=0.99, rho_bar=bars[0], c_bar=bars[1])
+    got = vtrace_targets(
+        *as_t(values, next_values, rewards, terms, log_rhos, mask), gamma=0.99, rho_bar=bars[0], c_bar=bars[1]
+    )
     np.testing.assert_allclose(got.numpy(), expected, rtol=1e-10, atol=1e-10)
 
 

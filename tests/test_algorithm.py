@@ -1,0 +1,138 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_criticpi2 import CriticPI2, CriticPI2Policy
+
+# Small settings so each test trains in seconds; the planner and every network still run.
+FAST = dict(
+    n_samples=16,
+    n_iterations=2,
+    horizon=2,
+    train_freq=50,
+    gradient_steps=5,
+    batch_size=32,
+    vtrace_steps=3,
+    policy_kwargs=dict(net_arch=[32, 32]),
+)
+
+
+def make_model(env_id="InvertedPendulum-v5", seed=0, **kwargs):
+    return CriticPI2("MlpPolicy", env_id, seed=seed, **{**FAST, **kwargs})
+
+
+def params_of(model):
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+
+def assert_same_params(a, b):
+    assert a.keys() == b.keys()
+    for key in a:
+        assert th.equal(a[key], b[key]), key
+
+
+def test_save_load_round_trip(tmp_path):
+    model = make_model()
+    model.learn(150)
+    obs = np.stack([model.observation_space.sample() for _ in range(4)])
+    actions, _ = model.predict(obs, deterministic=True)
+    again, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(actions, again)
+    model.save(tmp_path / "cpi2")
+
+    loaded = CriticPI2.load(tmp_path / "cpi2", env=gym.make("InvertedPendulum-v5"))
+    assert_same_params(params_of(model), params_of(loaded))
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], actions)
+    assert loaded.reward_model == "known" and loaded.n_samples == FAST["n_samples"]
+    # The optimizer state came along, and learning continues from where it was.
+    assert len(loaded.policy.optimizer.state) > 0
+    loaded.learn(100, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 250
+    assert not all(th.equal(v, params_of(model)[k]) for k, v in params_of(loaded).items())
+
+
+def test_load_with_other_n_envs_and_policy_only(tmp_path):
+    model = make_model()
+    model.learn(100)
+    model.save(tmp_path / "cpi2")
+    vec = make_vec_env("InvertedPendulum-v5", n_envs=3, seed=0)
+    loaded = CriticPI2.load(tmp_path / "cpi2", env=vec)
+    loaded.learn(150, reset_num_timesteps=False)
+    assert loaded.replay_buffer.n_envs == 3
+
+    model.policy.save(tmp_path / "policy.pth")
+    policy = CriticPI2Policy.load(tmp_path / "policy.pth")
+    obs = np.stack([model.observation_space.sample() for _ in range(2)])
+    np.testing.assert_array_equal(policy.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_get_set_parameters():
+    model = make_model()
+    other = make_model(seed=1)
+    params = model.get_parameters()
+    assert set(params) == {"policy", "policy.optimizer"}
+    other.set_parameters(params, exact_match=True)
+    assert_same_params(params_of(model), params_of(other))
+    with pytest.raises(ValueError, match="do not match"):
+        other.set_parameters({"policy": params["policy"]}, exact_match=True)
+    broken = {**params, "policy": {k: v for k, v in params["policy"].items() if not k.startswith("dynamics.")}}
+    with pytest.raises(RuntimeError, match="dynamics"):
+        other.set_parameters(broken, exact_match=True)
+
+
+def test_same_seed_same_actions_other_seed_differs():
+    def run(seed):
+        model = make_model(seed=seed)
+        model.learn(200)
+        return model.replay_buffer.actions[:200].copy(), params_of(model)
+
+    actions_a, params_a = run(3)
+    actions_b, params_b = run(3)
+    np.testing.assert_array_equal(actions_a, actions_b)
+    assert_same_params(params_a, params_b)
+    actions_c, _ = run(4)
+    assert not np.array_equal(actions_a, actions_c)
+
+
+def test_actor_only_fast_path_and_batched_envs():
+    vec = make_vec_env("InvertedDoublePendulum-v5", n_envs=2, seed=0)
+    model = CriticPI2("MlpPolicy", vec, seed=0, **FAST)
+    model.learn(100)
+    obs = vec.reset()
+    planned, _ = model.predict(obs, deterministic=True)
+    model.policy.plan_in_predict = False
+    actor_only, _ = model.predict(obs, deterministic=True)
+    expected = model.policy.actor(th.as_tensor(obs, dtype=th.float32)).detach().numpy()
+    np.testing.assert_allclose(actor_only, expected, atol=1e-6)
+    assert planned.shape == actor_only.shape == (2, 1)
+    assert not np.allclose(planned, actor_only)
+
+
+def test_learned_reward_for_unregistered_env():
+    model = make_model(env_id="Pendulum-v1")
+    assert model.reward_model == "learned" and model.policy.reward_model is not None
+    model.learn(100)
+    assert np.isfinite(model.logger.name_to_value["train/reward_loss"])
+    assert np.isfinite(model.logger.name_to_value["train/termination_loss"])
+    with pytest.raises(ValueError, match="no reward/termination functions are registered"):
+        make_model(env_id="Pendulum-v1", reward_model="known")
+
+
+def test_bad_spaces_are_rejected_before_work():
+    with pytest.raises(AssertionError, match="Discrete"):
+        make_model(env_id="CartPole-v1")
+    with pytest.raises(ValueError, match="reward_model"):
+        make_model(reward_model="magic")
+
+
+def test_learns_inverted_pendulum():
+    """A fixed seed and a short budget: a broken planner, critic or model stays far below 500."""
+    th.set_num_threads(1)
+    env = gym.make("InvertedPendulum-v5")
+    model = CriticPI2("MlpPolicy", env, seed=0)
+    model.learn(2000)
+    mean, _ = evaluate_policy(model, gym.make("InvertedPendulum-v5"), n_eval_episodes=5, deterministic=True)
+    assert mean >= 500, mean
