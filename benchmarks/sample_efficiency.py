@@ -120,7 +120,8 @@ def main() -> None:
     for env_id in args.envs:
         hits = [steps_to(r, THRESHOLDS[env_id]) for r in results if r["env"] == env_id]
         print(
-            f"{env_id}: threshold {THRESHOLDS[env_id]} reached by {sum(h is not None for h in hits)}/{len(hits)} seeds at {hits}"
+            f"{env_id}: threshold {THRESHOLDS[env_id]} reached by "
+            f"{sum(h is not None for h in hits)}/{len(hits)} seeds at {hits}"
         )
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)

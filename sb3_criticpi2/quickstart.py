@@ -51,7 +51,8 @@ def main() -> None:
     eval_env.reset(seed=args.seed + 10_000)
     mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
     print(
-        f"\n{args.env}: evaluation return {mean:.1f} +- {std:.1f} over {args.eval_episodes} episodes after {args.n_timesteps} steps"
+        f"\n{args.env}: evaluation return {mean:.1f} +- {std:.1f} over {args.eval_episodes} episodes "
+        f"after {args.n_timesteps} steps"
     )
     print(f"model: {out / 'criticpi2.zip'}")
     print(f"tensorboard logs: {out / 'tb'}  (tensorboard --logdir {out / 'tb'})")
