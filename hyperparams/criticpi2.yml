@@ -4,7 +4,7 @@ default: &default
   policy: "MlpPolicy"
   learning_rate: 0.001
   batch_size: 256
-  learning_starts: 0
+  learning_starts: 250
   train_freq: 250
   gradient_steps: 250
   tau: 0.005
@@ -20,6 +20,7 @@ default: &default
   vtrace_steps: 5
   rho_bar: 1.0
   c_bar: 1.0
+  vtrace_target: "behaviour"
 
 InvertedPendulum-v5:
   <<: *default
