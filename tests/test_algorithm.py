@@ -13,6 +13,7 @@ FAST = dict(
     n_iterations=2,
     horizon=2,
     train_freq=50,
+    learning_starts=50,
     gradient_steps=5,
     batch_size=32,
     vtrace_steps=3,
