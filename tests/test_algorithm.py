@@ -137,3 +137,25 @@ def test_learns_inverted_pendulum():
     model.learn(2000)
     mean, _ = evaluate_policy(model, gym.make("InvertedPendulum-v5"), n_eval_episodes=5, deterministic=True)
     assert mean >= 500, mean
+
+
+def test_logs_losses_and_planner_statistics(tmp_path):
+    import csv
+
+    from stable_baselines3.common.logger import configure
+
+    model = make_model(tensorboard_log=str(tmp_path / "tb"))
+    model.learn(60)
+    assert (tmp_path / "tb" / "CriticPI2_1").is_dir() and any((tmp_path / "tb" / "CriticPI2_1").iterdir())
+    model.set_logger(configure(str(tmp_path / "csv"), ["csv"]))
+    model.learn(300, reset_num_timesteps=False, log_interval=1)
+    with open(tmp_path / "csv" / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+
+    def column(key):
+        return np.array([float(r[key]) for r in rows if r.get(key)])
+
+    for key in ("train/dynamics_loss", "train/critic_loss", "train/actor_loss", "planner/expert_score"):
+        assert len(column(key)) > 0 and np.isfinite(column(key)).all(), key
+    assert (column("planner/time_ms_per_step") > 0).all()
+    assert ((column("planner/greedy_switch_rate") >= 0) & (column("planner/greedy_switch_rate") <= 1)).all()
