@@ -48,16 +48,16 @@ def run_one(job: tuple[str, int, list[int], dict, int]) -> dict:
     env_id, seed, schedule, overrides, n_eval_episodes = job
     import gymnasium as gym
     import torch
+    from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.monitor import Monitor
 
     from sb3_criticpi2 import CriticPI2
 
     torch.set_num_threads(1)
     params = load_hyperparams(env_id, overrides)
     env = gym.make(env_id)
-    eval_env = Monitor(gym.make(env_id))
-    eval_env.reset(seed=10_000 + seed)
+    # One env per evaluation episode: the planner plans them all in one batched call.
+    eval_env = make_vec_env(env_id, n_envs=n_eval_episodes, seed=10_000 + seed)
     model = CriticPI2("MlpPolicy", env, seed=seed, **params)
     returns, times = [], []
     start = time.perf_counter()

@@ -160,6 +160,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.reward_model = reward_model
         self.reward_fn = reward_fn
         self.termination_fn = termination_fn
+        self.outcome_fn = None  # the registered fused (reward, termination), when known
         if _init_setup_model:
             self._setup_model()
 
@@ -214,7 +215,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 f"The known reward of {env_id} expects observations of size {task.obs_dim}, "
                 f"but the observation space has shape {self.observation_space.shape}"
             )
-        self.reward_fn, self.termination_fn = task.reward_fn, task.termination_fn
+        self.reward_fn, self.termination_fn, self.outcome_fn = task.reward_fn, task.termination_fn, task.outcome_fn
         self.reward_model = "known"
 
     def _check_spaces(self) -> None:
@@ -256,6 +257,7 @@ class CriticPI2(OffPolicyAlgorithm):
             gamma=self.gamma,
             reward_fn=self.reward_fn,
             termination_fn=self.termination_fn,
+            outcome_fn=self.outcome_fn,
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)

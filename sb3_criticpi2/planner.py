@@ -17,7 +17,8 @@ import torch as th
 
 StateFn = Callable[[th.Tensor], th.Tensor]
 TransitionFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
-RewardFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
+# (s, a, s') -> (reward (N,), terminated (N,) bool)
+OutcomeFn = Callable[[th.Tensor, th.Tensor, th.Tensor], tuple[th.Tensor, th.Tensor]]
 
 
 @dataclass(frozen=True)
@@ -92,8 +93,7 @@ def imagine_returns(
     candidates: th.Tensor,
     actor: StateFn,
     dynamics: TransitionFn,
-    reward_fn: RewardFn,
-    termination_fn: StateFn,
+    outcome_fn: OutcomeFn,
     value_fn: StateFn | None,
     horizon: int,
     gamma: float,
@@ -108,8 +108,7 @@ def imagine_returns(
     :param candidates: (B, K, P, act_dim) with P <= horizon
     :param actor: normalised observation batch -> action mean
     :param dynamics: (s, a) -> s'
-    :param reward_fn: (s, a, s') -> r, shape (N,)
-    :param termination_fn: s' -> bool, shape (N,)
+    :param outcome_fn: (s, a, s') -> (reward, terminated), shapes (N,) and (N,) bool
     :param value_fn: s -> V(s), shape (N,); None for Monte Carlo scoring
     :param horizon: number of imagined steps H
     :param gamma: discount
@@ -124,12 +123,13 @@ def imagine_returns(
     for j in range(horizon):
         action = flat[:, j] if j < n_planned else actor(state)  # (B*K, A)
         next_state = dynamics(state, action)  # (B*K, obs)
-        returns = returns + discount * alive * reward_fn(state, action, next_state)
-        alive = alive * (~termination_fn(next_state)).to(alive.dtype)
+        reward, terminated = outcome_fn(state, action, next_state)  # (B*K,), (B*K,)
+        returns.addcmul_(alive, reward, value=discount)
+        alive.masked_fill_(terminated, 0.0)
         state = next_state
         discount *= gamma
     if value_fn is not None:
-        returns = returns + discount * alive * value_fn(state)
+        returns.addcmul_(alive, value_fn(state), value=discount)
     return returns.view(batch, n_samples)
 
 
@@ -137,8 +137,7 @@ def plan(
     obs: th.Tensor,
     actor: StateFn,
     dynamics: TransitionFn,
-    reward_fn: RewardFn,
-    termination_fn: StateFn,
+    outcome_fn: OutcomeFn,
     value_fn: StateFn | None,
     config: PlannerConfig,
     gamma: float,
@@ -154,8 +153,7 @@ def plan(
     :param obs: (B, obs_dim)
     :param actor: s -> action mean in [-1, 1]
     :param dynamics: (s, a) -> s'
-    :param reward_fn: (s, a, s') -> r
-    :param termination_fn: s' -> bool
+    :param outcome_fn: (s, a, s') -> (reward, terminated)
     :param value_fn: s -> V(s) (used only when ``config.use_critic``)
     :param config: planner settings
     :param gamma: discount
@@ -195,9 +193,7 @@ def plan(
         else:
             candidates = (mean.unsqueeze(1) + std * noise[m]).clamp(-1.0, 1.0)  # (B, K, P, A)
             candidates[:, 0] = mean  # eq. 5: the current mean is always a candidate
-        returns = imagine_returns(
-            obs, candidates, actor, dynamics, reward_fn, termination_fn, value, config.horizon, gamma
-        )  # (B, K)
+        returns = imagine_returns(obs, candidates, actor, dynamics, outcome_fn, value, config.horizon, gamma)  # (B, K)
         # A model that diverged must not poison the update: non-finite scores get the lowest finite
         # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
         finite = th.isfinite(returns)  # (B, K)

@@ -11,7 +11,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
-from sb3_criticpi2.rewards import RewardFn, TerminationFn
+from sb3_criticpi2.planning_networks import PlanningNetworks
+from sb3_criticpi2.rewards import OutcomeFn, RewardFn, TerminationFn
 
 
 def mlp(in_dim: int, out_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> nn.Sequential:
@@ -232,6 +233,7 @@ class CriticPI2Policy(BasePolicy):
     :param gamma: discount used to score imagined trajectories
     :param reward_fn: known ``r(s, a, s')`` in env units, or None to learn the reward
     :param termination_fn: known ``done(s')``, or None to learn it
+    :param outcome_fn: optional fused ``(s, a, s') -> (r, done)`` equal to the two known functions
     :param plan_in_predict: plan in ``predict``; False gives the actor-only fast path
     :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
@@ -250,6 +252,7 @@ class CriticPI2Policy(BasePolicy):
         gamma: float = 0.99,
         reward_fn: RewardFn | None = None,
         termination_fn: TerminationFn | None = None,
+        outcome_fn: OutcomeFn | None = None,
         plan_in_predict: bool = True,
         planner_seed: int = 0,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -266,12 +269,15 @@ class CriticPI2Policy(BasePolicy):
         if (reward_fn is None) != (termination_fn is None):
             raise ValueError("Give both reward_fn and termination_fn, or neither (to learn both)")
         self.net_arch = [256, 256] if net_arch is None else list(net_arch)
+        if len(self.net_arch) == 0:
+            raise ValueError("net_arch needs at least one hidden layer")
         self.activation_fn = activation_fn
         self.actor_std = actor_std
         self.planner_config = planner or PlannerConfig()
         self.gamma = gamma
         self.reward_fn = reward_fn
         self.termination_fn = termination_fn
+        self.outcome_fn = outcome_fn
         self.plan_in_predict = plan_in_predict
         self.generator = th.Generator()
         self._eval_generator = th.Generator()
@@ -311,6 +317,7 @@ class CriticPI2Policy(BasePolicy):
                 gamma=self.gamma,
                 reward_fn=self.reward_fn,
                 termination_fn=self.termination_fn,
+                outcome_fn=self.outcome_fn,
                 plan_in_predict=self.plan_in_predict,
                 planner_seed=self.planner_seed,
                 optimizer_class=self.optimizer_class,
@@ -336,17 +343,24 @@ class CriticPI2Policy(BasePolicy):
         """:return: the action mapped from [-1, 1] to the env's bounds."""
         return self.action_low + 0.5 * (action + 1.0) * (self.action_high - self.action_low)
 
-    def _reward(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
-        if self.reward_fn is not None:
-            return self.reward_fn(obs, self.unscale_action_tensor(action), next_obs).to(obs.dtype)
-        assert self.reward_model is not None
-        return self.reward_model.reward(obs, action, next_obs)
+    def outcome(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Reward and termination of a batch of (imagined) transitions, known or learned.
 
-    def _terminated(self, next_obs: th.Tensor) -> th.Tensor:
-        if self.termination_fn is not None:
-            return self.termination_fn(next_obs).bool()
-        assert self.reward_model is not None
-        return self.reward_model.terminated(next_obs)
+        :param obs: (N, obs_dim)
+        :param action: normalised actions, (N, act_dim)
+        :param next_obs: (N, obs_dim)
+        :return: rewards (N,) and terminations (N,) bool
+        """
+        if self.reward_model is not None:
+            return self.reward_model.reward(obs, action, next_obs), self.reward_model.terminated(next_obs)
+        assert self.reward_fn is not None and self.termination_fn is not None
+        env_action = self.unscale_action_tensor(action)
+        if self.outcome_fn is not None:
+            reward, terminated = self.outcome_fn(obs, env_action, next_obs)
+        else:
+            reward, terminated = self.reward_fn(obs, env_action, next_obs), self.termination_fn(next_obs)
+        return reward.to(obs.dtype), terminated.bool()
 
     def plan(self, obs: th.Tensor, deterministic: bool = False) -> PlanResult:
         """
@@ -363,13 +377,13 @@ class CriticPI2Policy(BasePolicy):
         else:
             generator = self.generator
         with th.inference_mode():
+            nets = PlanningNetworks(self.dynamics, self.actor, self.critic)
             return plan(
                 obs.float(),
-                self.actor,
-                self.dynamics,
-                self._reward,
-                self._terminated,
-                self.critic,
+                nets.actor,
+                nets.dynamics,
+                self.outcome,
+                nets.value,
                 self.planner_config,
                 self.gamma,
                 generator,

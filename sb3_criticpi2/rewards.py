@@ -13,6 +13,7 @@ import torch as th
 
 RewardFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
 TerminationFn = Callable[[th.Tensor], th.Tensor]
+OutcomeFn = Callable[[th.Tensor, th.Tensor, th.Tensor], tuple[th.Tensor, th.Tensor]]
 
 
 @dataclass(frozen=True)
@@ -23,11 +24,20 @@ class KnownTask:
     :param reward_fn: ``r(s, a, s')`` on batches
     :param termination_fn: ``done(s')`` on batches
     :param obs_dim: size of the flat observation the functions index into
+    :param outcome_fn: both at once, ``(s, a, s') -> (r, done)``, sharing their work (the planner's
+        hot path); None combines the two functions
     """
 
     reward_fn: RewardFn
     termination_fn: TerminationFn
     obs_dim: int
+    outcome_fn: OutcomeFn | None = None
+
+    def outcome(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """:return: rewards (N,) and terminations (N,) bool."""
+        if self.outcome_fn is not None:
+            return self.outcome_fn(obs, action, next_obs)
+        return self.reward_fn(obs, action, next_obs), self.termination_fn(next_obs)
 
 
 def inverted_pendulum_termination(next_obs: th.Tensor) -> th.Tensor:
@@ -38,6 +48,12 @@ def inverted_pendulum_termination(next_obs: th.Tensor) -> th.Tensor:
 def inverted_pendulum_v5_reward(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
     """InvertedPendulum-v5: 1 for every step that does not terminate, 0 for the terminating one."""
     return (~inverted_pendulum_termination(next_obs)).to(next_obs.dtype)
+
+
+def inverted_pendulum_v5_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """InvertedPendulum-v5 reward and termination, sharing the termination test."""
+    terminated = inverted_pendulum_termination(next_obs)
+    return (~terminated).to(next_obs.dtype), terminated
 
 
 def inverted_pendulum_v4_reward(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
@@ -61,34 +77,58 @@ def inverted_double_pendulum_termination(next_obs: th.Tensor) -> th.Tensor:
     return ~(y_tip > 1.0)
 
 
-def _double_pendulum_penalties(next_obs: th.Tensor) -> th.Tensor:
+# Weights of x_tip^2, (y_tip - 2)^2, w1^2, w2^2 in the penalty.
+_PENALTY_WEIGHTS = (0.01, 1.0, 1e-3, 5e-3)
+
+
+def _double_pendulum_penalties(next_obs: th.Tensor, x_tip: th.Tensor, y_tip: th.Tensor) -> th.Tensor:
+    # Angular velocities (qvel[1:3]) are observation dims 6 and 7, clipped to +-10 there.
+    terms = th.stack([x_tip, y_tip - 2.0, next_obs[:, 6], next_obs[:, 7]], dim=1)  # (N, 4)
+    weights = next_obs.new_tensor(_PENALTY_WEIGHTS)
+    return terms.square() @ weights
+
+
+def inverted_double_pendulum_v5_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """InvertedDoublePendulum-v5 reward and termination, sharing the tip computation."""
     x_tip, y_tip = _double_pendulum_tip(next_obs)
-    dist_penalty = 0.01 * x_tip**2 + (y_tip - 2.0) ** 2
-    # Angular velocities (qvel[1:3]), clipped to +-10 in the observation.
-    vel_penalty = 1e-3 * next_obs[:, 6] ** 2 + 5e-3 * next_obs[:, 7] ** 2
-    return dist_penalty + vel_penalty
+    terminated = ~(y_tip > 1.0)
+    penalty = _double_pendulum_penalties(next_obs, x_tip, y_tip)
+    return th.where(terminated, -penalty, 10.0 - penalty), terminated
+
+
+def inverted_double_pendulum_v4_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """InvertedDoublePendulum-v4 reward and termination, sharing the tip computation."""
+    x_tip, y_tip = _double_pendulum_tip(next_obs)
+    return 10.0 - _double_pendulum_penalties(next_obs, x_tip, y_tip), ~(y_tip > 1.0)
 
 
 def inverted_double_pendulum_v5_reward(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
     """InvertedDoublePendulum-v5: ``10 alive - 0.01 x_tip^2 - (y_tip - 2)^2 - 1e-3 w1^2 - 5e-3 w2^2``."""
-    alive = (~inverted_double_pendulum_termination(next_obs)).to(next_obs.dtype)
-    return 10.0 * alive - _double_pendulum_penalties(next_obs)
+    return inverted_double_pendulum_v5_outcome(obs, action, next_obs)[0]
 
 
 def inverted_double_pendulum_v4_reward(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
     """InvertedDoublePendulum-v4: as v5, but the alive bonus of 10 is paid on the terminating step too."""
-    return 10.0 - _double_pendulum_penalties(next_obs)
+    return inverted_double_pendulum_v4_outcome(obs, action, next_obs)[0]
 
 
 KNOWN_TASKS: dict[str, KnownTask] = {
     "InvertedPendulum-v4": KnownTask(inverted_pendulum_v4_reward, inverted_pendulum_termination, 4),
-    "InvertedPendulum-v5": KnownTask(inverted_pendulum_v5_reward, inverted_pendulum_termination, 4),
-    "InvertedDoublePendulum-v4": KnownTask(inverted_double_pendulum_v4_reward, inverted_double_pendulum_termination, 11),
-    "InvertedDoublePendulum-v5": KnownTask(inverted_double_pendulum_v5_reward, inverted_double_pendulum_termination, 9),
+    "InvertedPendulum-v5": KnownTask(
+        inverted_pendulum_v5_reward, inverted_pendulum_termination, 4, inverted_pendulum_v5_outcome
+    ),
+    "InvertedDoublePendulum-v4": KnownTask(
+        inverted_double_pendulum_v4_reward, inverted_double_pendulum_termination, 11, inverted_double_pendulum_v4_outcome
+    ),
+    "InvertedDoublePendulum-v5": KnownTask(
+        inverted_double_pendulum_v5_reward, inverted_double_pendulum_termination, 9, inverted_double_pendulum_v5_outcome
+    ),
 }
 
 
-def register_task(env_id: str, reward_fn: RewardFn, termination_fn: TerminationFn, obs_dim: int) -> None:
+def register_task(
+    env_id: str, reward_fn: RewardFn, termination_fn: TerminationFn, obs_dim: int, outcome_fn: OutcomeFn | None = None
+) -> None:
     """
     Register the reward and termination of another environment, so ``reward_model="auto"`` uses them.
 
@@ -96,5 +136,6 @@ def register_task(env_id: str, reward_fn: RewardFn, termination_fn: TerminationF
     :param reward_fn: ``r(s, a, s')`` on batched tensors, returning shape (batch,)
     :param termination_fn: ``done(s')`` on batched tensors, returning a bool tensor of shape (batch,)
     :param obs_dim: flat observation size the functions expect
+    :param outcome_fn: optional fused ``(s, a, s') -> (r, done)`` for speed
     """
-    KNOWN_TASKS[env_id] = KnownTask(reward_fn, termination_fn, obs_dim)
+    KNOWN_TASKS[env_id] = KnownTask(reward_fn, termination_fn, obs_dim, outcome_fn)

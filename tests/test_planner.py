@@ -18,22 +18,24 @@ def toy_problem():
     def reward(s, a, s2):
         return -((s2[:, 0] - TARGET) ** 2)
 
-    def terminated(s2):
-        return th.zeros(s2.shape[0], dtype=th.bool)
-
     def value(s):
         return th.zeros(s.shape[0])
 
-    return actor, dynamics, reward, terminated, value
+    return actor, dynamics, reward, value
+
+
+def never_ends(reward):
+    """Outcome function of a reward with no termination."""
+    return lambda s, a, s2: (reward(s, a, s2), th.zeros(s2.shape[0], dtype=th.bool))
 
 
 @pytest.mark.parametrize("greedy", [True, False])
 def test_planned_action_beats_actor_and_approaches_optimum(greedy):
-    actor, dynamics, reward, terminated, value = toy_problem()
+    actor, dynamics, reward, value = toy_problem()
     obs = th.tensor([[0.0], [0.2], [0.5]])
     optimum = (2 * (TARGET - obs)).clamp(-1, 1)  # (3, 1); for s = 0 the bound binds
     config = PlannerConfig(n_samples=256, n_iterations=4, horizon=1, greedy=greedy)
-    result = plan(obs, actor, dynamics, reward, terminated, value, config, 0.99, th.Generator().manual_seed(0))
+    result = plan(obs, actor, dynamics, never_ends(reward), value, config, 0.99, th.Generator().manual_seed(0))
 
     def score(a):
         return reward(obs, a, dynamics(obs, a))
@@ -47,10 +49,10 @@ def test_equal_costs_give_uniform_finite_weights():
     assert th.isfinite(weights).all()
     assert th.allclose(weights, th.full((2, 7), 1 / 7))
     # And the planner still returns finite actions when every candidate scores the same.
-    actor, dynamics, _, terminated, value = toy_problem()
+    actor, dynamics, _, value = toy_problem()
     config = PlannerConfig(n_samples=16, n_iterations=3, horizon=2, greedy=False)
-    flat = lambda s, a, s2: th.ones(s.shape[0])  # noqa: E731
-    result = plan(th.zeros(4, 1), actor, dynamics, flat, terminated, value, config, 0.99, th.Generator().manual_seed(1))
+    flat = never_ends(lambda s, a, s2: th.ones(s.shape[0]))
+    result = plan(th.zeros(4, 1), actor, dynamics, flat, value, config, 0.99, th.Generator().manual_seed(1))
     assert th.isfinite(result.action).all()
 
 
@@ -61,7 +63,7 @@ def test_weights_follow_eq_9():
 
 
 def test_greedy_returns_best_candidate_seen():
-    actor, dynamics, reward, terminated, value = toy_problem()
+    actor, dynamics, reward, value = toy_problem()
     seen_actions, seen_rewards = [], []
 
     def recording_reward(s, a, s2):
@@ -72,7 +74,8 @@ def test_greedy_returns_best_candidate_seen():
 
     obs = th.tensor([[0.1]])
     config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, greedy=True, temperature=1.0)
-    result = plan(obs, actor, dynamics, recording_reward, terminated, value, config, 0.99, th.Generator().manual_seed(3))
+    outcome = never_ends(recording_reward)
+    result = plan(obs, actor, dynamics, outcome, value, config, 0.99, th.Generator().manual_seed(3))
     actions, rewards = th.cat(seen_actions), th.cat(seen_rewards)
     best = rewards.argmax()
     assert th.allclose(result.action[0], actions[best])
@@ -84,21 +87,19 @@ def test_batch_of_envs_equals_each_env_alone():
     nets = [th.nn.Linear(3, 1), th.nn.Linear(4, 3), th.nn.Linear(3, 1)]
     actor = lambda s: th.tanh(nets[0](s))  # noqa: E731
     dynamics = lambda s, a: s + 0.1 * th.tanh(nets[1](th.cat([s, a], dim=1)))  # noqa: E731
-    reward = lambda s, a, s2: -(s2**2).sum(dim=1)  # noqa: E731
-    terminated = lambda s2: s2[:, 0].abs() > 2.0  # noqa: E731
+    outcome = lambda s, a, s2: (-(s2**2).sum(dim=1), s2[:, 0].abs() > 2.0)  # noqa: E731
     value = lambda s: nets[2](s).squeeze(-1)  # noqa: E731
     config = PlannerConfig(n_samples=64, n_iterations=3, horizon=3)
     obs = th.randn(5, 3)
     noise = th.randn(3, 5, 64, 1, 1, generator=th.Generator().manual_seed(7))
     with th.no_grad():
-        batched = plan(obs, actor, dynamics, reward, terminated, value, config, 0.99, th.Generator(), noise=noise)
+        batched = plan(obs, actor, dynamics, outcome, value, config, 0.99, th.Generator(), noise=noise)
         for b in range(5):
             alone = plan(
                 obs[b : b + 1],
                 actor,
                 dynamics,
-                reward,
-                terminated,
+                outcome,
                 value,
                 config,
                 0.99,
@@ -111,16 +112,14 @@ def test_batch_of_envs_equals_each_env_alone():
 
 def test_termination_masks_later_rewards_and_bootstrap():
     dynamics = lambda s, a: s + 1.0  # noqa: E731
-    reward = lambda s, a, s2: th.ones(s.shape[0])  # noqa: E731
-    terminated = lambda s2: s2[:, 0] >= 2.0  # noqa: E731 - terminates on the second step from s = 0
     value = lambda s: th.full((s.shape[0],), 100.0)  # noqa: E731
     actor = lambda s: th.zeros(s.shape[0], 1)  # noqa: E731
-    returns = imagine_returns(th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, terminated, value, 4, 0.5)
-    assert returns.item() == pytest.approx(1.0 + 0.5)
-    alive = imagine_returns(
-        th.zeros(1, 1), th.zeros(1, 1, 1, 1), actor, dynamics, reward, lambda s2: s2[:, 0] > 99, value, 2, 0.5
-    )
-    assert alive.item() == pytest.approx(1.0 + 0.5 + 0.25 * 100.0)
+    start, first = th.zeros(1, 1), th.zeros(1, 1, 1, 1)
+    # Terminates on the second step from s = 0: the reward of that step counts, nothing after it.
+    ends = lambda s, a, s2: (th.ones(s.shape[0]), s2[:, 0] >= 2.0)  # noqa: E731
+    assert imagine_returns(start, first, actor, dynamics, ends, value, 4, 0.5).item() == pytest.approx(1.0 + 0.5)
+    lives = lambda s, a, s2: (th.ones(s.shape[0]), s2[:, 0] > 99)  # noqa: E731
+    assert imagine_returns(start, first, actor, dynamics, lives, value, 2, 0.5).item() == pytest.approx(1.5 + 0.25 * 100)
 
 
 def test_bad_config_is_rejected():

@@ -40,3 +40,7 @@ def test_known_reward_and_termination_match_the_env(env_id):
     else:
         np.testing.assert_array_equal(pred_reward, rewards)
     np.testing.assert_array_equal(pred_term, terms)
+    # The fused outcome the planner uses computes the same.
+    fused_reward, fused_term = task.outcome(*t)
+    np.testing.assert_allclose(fused_reward.numpy(), pred_reward, atol=1e-5)
+    np.testing.assert_array_equal(fused_term.numpy(), pred_term)
