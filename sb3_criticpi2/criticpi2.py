@@ -218,6 +218,19 @@ class CriticPI2(OffPolicyAlgorithm):
         self.reward_fn, self.termination_fn, self.outcome_fn = task.reward_fn, task.termination_fn, task.outcome_fn
         self.reward_model = "known"
 
+    def _check_vec_normalize(self) -> None:
+        vec_normalize = self._vec_normalize_env
+        if (
+            self.reward_model == "known"
+            and vec_normalize is not None
+            and (vec_normalize.norm_obs or vec_normalize.norm_reward)
+        ):
+            raise ValueError(
+                "Known reward/termination functions work on raw observations and rewards, but the env is wrapped in "
+                "VecNormalize(norm_obs or norm_reward). Drop VecNormalize (CriticPI2 normalises its network inputs itself) "
+                "or use reward_model='learned'."
+            )
+
     def _check_spaces(self) -> None:
         obs_space, act_space = self.observation_space, self.action_space
         if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
@@ -235,6 +248,7 @@ class CriticPI2(OffPolicyAlgorithm):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         self._check_spaces()
         self._resolve_reward()
+        self._check_vec_normalize()
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         if not issubclass(self.replay_buffer_class, CriticPI2ReplayBuffer):  # type: ignore[arg-type]

@@ -100,9 +100,7 @@ _TIP_OFFSET = th.tensor([0.0, -2.0, 0.0, 0.0])
 _PENALTY_WEIGHTS = th.tensor([0.01, 1.0, 1e-3, 5e-3])
 
 
-def inverted_double_pendulum_v5_outcome(
-    obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor
-) -> tuple[th.Tensor, th.Tensor]:
+def inverted_double_pendulum_v5_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """InvertedDoublePendulum-v5 reward and termination from one batched tip computation."""
     penalty, y_tip = _double_pendulum_penalty(next_obs)
     terminated = ~(y_tip > 1.0)

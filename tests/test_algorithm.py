@@ -159,3 +159,11 @@ def test_logs_losses_and_planner_statistics(tmp_path):
         assert len(column(key)) > 0 and np.isfinite(column(key)).all(), key
     assert (column("planner/time_ms_per_step") > 0).all()
     assert ((column("planner/greedy_switch_rate") >= 0) & (column("planner/greedy_switch_rate") <= 1)).all()
+
+
+def test_known_rewards_refuse_vec_normalize():
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(make_vec_env("InvertedPendulum-v5", n_envs=1))
+    with pytest.raises(ValueError, match="VecNormalize"):
+        CriticPI2("MlpPolicy", env, **FAST)
