@@ -1,11 +1,16 @@
 """Critic PI2 (Fan, Ba, Guo, Hao): PI2 planning through a learned model, scored by a learned critic."""
 
+import io
+import os
+import pathlib
 import time
+from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
@@ -329,6 +334,29 @@ class CriticPI2(OffPolicyAlgorithm):
         self.replay_buffer.set_pending(expert, log_prob)
         return self.policy.unscale_action(executed), executed
 
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Refuse non-finite observations or rewards before they reach the buffer and the normalisers."""
+        for i, info in enumerate(infos):
+            candidates = (("observation", np.asarray(new_obs)[i]), ("reward", np.asarray(reward)[i]))
+            if info.get("terminal_observation") is not None:
+                candidates += (("terminal observation", info["terminal_observation"]),)
+            for name, value in candidates:
+                if not np.isfinite(np.asarray(value, dtype=np.float64)).all():
+                    raise ValueError(
+                        f"The env returned a non-finite {name} (NaN or inf) at env step {self.num_timesteps} "
+                        f"(env index {i}): {value}. CriticPI2 cannot learn a model from it; fix the env or end the "
+                        "episode before such states."
+                    )
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
     # -------------------------------------------------------------- training
 
     def _update_normalizers(self) -> None:
@@ -449,6 +477,36 @@ class CriticPI2(OffPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """
+        Save the model as SB3 does, atomically: the zip is written to a temporary file beside the
+        target and moved over it, so a crash mid-save leaves the previous file intact.
+
+        :param path: where to save (``.zip`` is appended when the name has no suffix), or a file object
+        :param exclude: attributes to leave out, besides the default ones
+        :param include: attributes to save although excluded by default
+        """
+        if isinstance(path, io.BufferedIOBase):
+            super().save(path, exclude, include)
+            return
+        target = pathlib.Path(path)
+        if target.suffix == "":
+            target = target.with_suffix(".zip")
+        buffer = io.BytesIO()
+        super().save(buffer, exclude, include)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_bytes(buffer.getvalue())
+            os.replace(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

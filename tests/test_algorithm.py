@@ -167,3 +167,42 @@ def test_known_rewards_refuse_vec_normalize():
     env = VecNormalize(make_vec_env("InvertedPendulum-v5", n_envs=1))
     with pytest.raises(ValueError, match="VecNormalize"):
         CriticPI2("MlpPolicy", env, **FAST)
+
+
+class NaNAfter(gym.Wrapper):
+    """Returns a NaN observation after a few steps."""
+
+    def __init__(self, env, after=30):
+        super().__init__(env)
+        self.after, self.t = after, 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        if self.t >= self.after:
+            obs = obs * np.nan
+        return obs, reward, terminated, truncated, info
+
+
+def test_non_finite_observation_is_a_clear_error():
+    env = NaNAfter(gym.make("InvertedDoublePendulum-v5"))
+    model = CriticPI2("MlpPolicy", env, seed=0, **FAST)
+    with pytest.raises(ValueError, match="non-finite (terminal )?observation"):
+        model.learn(200)
+
+
+def test_save_is_atomic(tmp_path, monkeypatch):
+    model = make_model()
+    model.save(tmp_path / "cpi2")
+    before = (tmp_path / "cpi2.zip").read_bytes()
+
+    def crash(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr("pathlib.Path.write_bytes", crash)
+    with pytest.raises(OSError, match="disk full"):
+        model.save(tmp_path / "cpi2")
+    assert (tmp_path / "cpi2.zip").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cpi2.zip"]
+    monkeypatch.undo()
+    assert CriticPI2.load(tmp_path / "cpi2").n_samples == FAST["n_samples"]
