@@ -187,7 +187,7 @@ class NaNAfter(gym.Wrapper):
 def test_non_finite_observation_is_a_clear_error():
     env = NaNAfter(gym.make("InvertedDoublePendulum-v5"))
     model = CriticPI2("MlpPolicy", env, seed=0, **FAST)
-    with pytest.raises(ValueError, match="non-finite (terminal )?observation"):
+    with pytest.raises(ValueError, match=r"non-finite (terminal )?observation"):
         model.learn(200)
 
 
