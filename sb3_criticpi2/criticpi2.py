@@ -377,13 +377,10 @@ class CriticPI2(OffPolicyAlgorithm):
         next_t = th.as_tensor(next_obs, dtype=th.float32, device=self.device)
         self.policy.obs_normalizer.update(obs_t)
         self.policy.dynamics.delta_normalizer.update(next_t - obs_t)
-        rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
         if self.policy.reward_model is not None:
-            self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
-        # Value offset and scale in the units of discounted returns (see ValueCritic).
-        mean, std = rewards_t.mean(), rewards_t.std(unbiased=False) if rewards_t.numel() > 1 else th.zeros(())
-        scale = th.maximum(std, 0.1 * mean.abs()).clamp_min(1e-3) / (1.0 - self.gamma)
-        self.policy.value_normalizer.set(mean / (1.0 - self.gamma), scale)
+            self.policy.reward_model.reward_normalizer.update(
+                th.as_tensor(rewards, dtype=th.float32, device=self.device).unsqueeze(-1)
+            )
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)

@@ -73,10 +73,7 @@ class PlanningNetworks:
         self._dyn_out_w, self._dyn_out_b = w_out * d_std, b_out * d_std + d_mean
 
         self._actor = self._fold_head(actor.net, obs_mean, obs_std)
-        (w0, b0), hidden, (w_out, b_out), act = self._fold_head(critic.net, obs_mean, obs_std)
-        # V = offset + scale * (h W + b) = h (W scale) + (b scale + offset)
-        v_mean, v_std = critic.value_normalizer.mean, critic.value_normalizer.std
-        self._critic = (w0, b0), hidden, (w_out * v_std, b_out * v_std + v_mean), act
+        self._critic = self._fold_head(critic.net, obs_mean, obs_std)
 
     @staticmethod
     def _fold_head(net: nn.Sequential, mean: th.Tensor, std: th.Tensor):

@@ -57,16 +57,6 @@ class Normalizer(nn.Module):
         self.mean.copy_(data.mean(dim=0))
         self.std.copy_(data.std(dim=0, unbiased=False).clamp_min(self.min_std) if data.shape[0] > 1 else self.std)
 
-    def set(self, mean: th.Tensor | float, std: th.Tensor | float) -> None:
-        """
-        Set the statistics directly.
-
-        :param mean: new mean
-        :param std: new std (floored at ``min_std``)
-        """
-        self.mean.copy_(th.as_tensor(mean, dtype=self.mean.dtype).expand_as(self.mean))
-        self.std.copy_(th.as_tensor(std, dtype=self.std.dtype).clamp_min(self.min_std).expand_as(self.std))
-
     def forward(self, x: th.Tensor) -> th.Tensor:
         return (x - self.mean) / self.std
 
@@ -197,35 +187,22 @@ class Actor(nn.Module):
 
 class ValueCritic(nn.Module):
     """
-    State-value critic ``V_psi(s) = offset + scale * net(s)``.
-
-    The offset and scale come from the replay rewards (``mean r / (1 - gamma)`` and a spread of the
-    same units), so the network learns a normalised residual: a new critic starts at the value of an
-    average state instead of at zero, and values of any reward scale are learned equally fast.
+    State-value critic ``V_psi(s)``.
 
     :param obs_dim: observation size
     :param obs_normalizer: shared observation normaliser
-    :param value_normalizer: shared offset (``mean``) and scale (``std``) of the values
     :param net_arch: hidden layer sizes
     :param activation_fn: activation
     """
 
-    def __init__(
-        self,
-        obs_dim: int,
-        obs_normalizer: Normalizer,
-        value_normalizer: Normalizer,
-        net_arch: list[int],
-        activation_fn: type[nn.Module],
-    ):
+    def __init__(self, obs_dim: int, obs_normalizer: Normalizer, net_arch: list[int], activation_fn: type[nn.Module]):
         super().__init__()
         self.obs_normalizer = obs_normalizer
-        self.value_normalizer = value_normalizer
         self.net = mlp(obs_dim, 1, net_arch, activation_fn)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """:return: ``V(s)``, (N,)."""
-        return self.value_normalizer.inverse(self.net(self.obs_normalizer(obs))).squeeze(-1)
+        return self.net(self.obs_normalizer(obs)).squeeze(-1)
 
 
 def gaussian_log_prob(action: th.Tensor, mean: th.Tensor, std: float) -> th.Tensor:
@@ -315,9 +292,8 @@ class CriticPI2Policy(BasePolicy):
         self.obs_normalizer = Normalizer(obs_dim)
         self.dynamics = DynamicsModel(obs_dim, act_dim, self.obs_normalizer, *args)
         self.actor = Actor(obs_dim, act_dim, self.obs_normalizer, *args, std=self.actor_std)
-        self.value_normalizer = Normalizer(1, min_std=1e-6)
-        self.critic = ValueCritic(obs_dim, self.obs_normalizer, self.value_normalizer, *args)
-        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, self.value_normalizer, *args)
+        self.critic = ValueCritic(obs_dim, self.obs_normalizer, *args)
+        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, *args)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.reward_model = RewardModel(obs_dim, act_dim, self.obs_normalizer, *args) if self.reward_fn is None else None

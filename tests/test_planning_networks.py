@@ -17,7 +17,6 @@ def test_folded_networks_compute_the_modules(act_dim, net_arch, activation):
     data = th.randn(500, 5, generator=gen) * 3 + 1
     policy.obs_normalizer.update(data)
     policy.dynamics.delta_normalizer.update(th.randn(500, 5, generator=gen) * 0.1 + 0.02)
-    policy.value_normalizer.set(90.0, 25.0)
     obs = th.randn(64, 5, generator=gen) * 3
     action = th.rand(64, act_dim, generator=gen) * 2 - 1
     with th.inference_mode():
