@@ -377,6 +377,15 @@ class CriticPI2(OffPolicyAlgorithm):
         next_t = th.as_tensor(next_obs, dtype=th.float32, device=self.device)
         self.policy.obs_normalizer.update(obs_t)
         self.policy.dynamics.delta_normalizer.update(next_t - obs_t)
+        # Imagined states stay within the data's box (plus 10% of its width); values within what the
+        # rewards allow: [min(0, min r), max(0, max r)] / (1 - gamma).
+        low, high = th.minimum(obs_t.min(dim=0).values, next_t.min(dim=0).values), next_t.max(dim=0).values
+        high = th.maximum(high, obs_t.max(dim=0).values)
+        margin = 0.1 * (high - low)
+        self.policy.dynamics.state_bounds.set(low - margin, high + margin)
+        rewards_t = th.as_tensor(rewards, dtype=th.float32)
+        horizon = 1.0 / (1.0 - self.gamma)
+        self.policy.value_bounds.set(rewards_t.min().clamp(max=0.0) * horizon, rewards_t.max().clamp(min=0.0) * horizon)
         if self.policy.reward_model is not None:
             self.policy.reward_model.reward_normalizer.update(
                 th.as_tensor(rewards, dtype=th.float32, device=self.device).unsqueeze(-1)
@@ -419,8 +428,8 @@ class CriticPI2(OffPolicyAlgorithm):
             # Critic: V-trace targets (eq. 15) over the sequence, target policy = the current actor.
             with th.no_grad():
                 flat_obs = obs.reshape(batch * n, -1)
-                values = policy.critic_target(flat_obs).view(batch, n)
-                next_values = policy.critic_target(next_obs.reshape(batch * n, -1)).view(batch, n)
+                values = policy.critic_target.bounded(flat_obs).view(batch, n)
+                next_values = policy.critic_target.bounded(next_obs.reshape(batch * n, -1)).view(batch, n)
                 if self.vtrace_target == "actor":
                     log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
                     log_rhos = log_pi - seq.behaviour_log_probs

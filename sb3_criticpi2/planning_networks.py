@@ -71,6 +71,8 @@ class PlanningNetworks:
         d_mean, d_std = dynamics.delta_normalizer.mean, dynamics.delta_normalizer.std
         # s' = s + d_mean + d_std * (h W + b) = s + h (W d_std) + (b d_std + d_mean)
         self._dyn_out_w, self._dyn_out_b = w_out * d_std, b_out * d_std + d_mean
+        self._state_low, self._state_high = dynamics.state_bounds.low, dynamics.state_bounds.high
+        self._value_low, self._value_high = critic.value_bounds.low, critic.value_bounds.high
 
         self._actor = self._fold_head(actor.net, obs_mean, obs_std)
         self._critic = self._fold_head(critic.net, obs_mean, obs_std)
@@ -94,12 +96,13 @@ class PlanningNetworks:
         else:
             pre = th.addmm(th.addmm(self._dyn_b0, obs, self._dyn_state_w), action, self._dyn_action_w)
         h = _hidden(self._dyn_act(pre), self._dyn_hidden, self._dyn_act)
-        return th.addmm(self._dyn_out_b, h, self._dyn_out_w).add_(obs)
+        next_obs = th.addmm(self._dyn_out_b, h, self._dyn_out_w).add_(obs)
+        return th.clamp(next_obs, self._state_low, self._state_high)
 
     def actor(self, obs: th.Tensor) -> th.Tensor:
         """:return: the actor's mean action, (N, act_dim)."""
         return th.tanh(self._run_head(self._actor, obs))
 
     def value(self, obs: th.Tensor) -> th.Tensor:
-        """:return: ``V(s)``, (N,)."""
-        return self._run_head(self._critic, obs).squeeze(-1)
+        """:return: ``V(s)`` within the value bounds, (N,)."""
+        return th.clamp(self._run_head(self._critic, obs), self._value_low, self._value_high).squeeze(-1)

@@ -64,6 +64,33 @@ class Normalizer(nn.Module):
         return x * self.std + self.mean
 
 
+class Bounds(nn.Module):
+    """
+    Box a quantity into the range seen in replay data (infinite until set), saved with the policy.
+
+    Imagined trajectories must not leave the data: a model or critic queried far outside it
+    extrapolates, and the planner's max over candidates would pick exactly those errors.
+
+    :param dim: number of features
+    """
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.register_buffer("low", th.full((dim,), -th.inf))
+        self.register_buffer("high", th.full((dim,), th.inf))
+
+    def set(self, low: th.Tensor, high: th.Tensor) -> None:
+        """
+        :param low: lower bounds, (dim,) or a scalar
+        :param high: upper bounds, (dim,) or a scalar
+        """
+        self.low.copy_(th.as_tensor(low, dtype=self.low.dtype).expand_as(self.low))
+        self.high.copy_(th.as_tensor(high, dtype=self.high.dtype).expand_as(self.high))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return th.clamp(x, self.low, self.high)
+
+
 class DynamicsModel(nn.Module):
     """
     Delta dynamics ``s' = s + f_theta(s, a)`` (paper eq. 12), with normalised inputs and targets.
@@ -86,6 +113,7 @@ class DynamicsModel(nn.Module):
         super().__init__()
         self.obs_normalizer = obs_normalizer
         self.delta_normalizer = Normalizer(obs_dim, min_std=1e-6)
+        self.state_bounds = Bounds(obs_dim)
         self.net = mlp(obs_dim + act_dim, obs_dim, net_arch, activation_fn)
 
     def normalised_delta(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
@@ -93,8 +121,8 @@ class DynamicsModel(nn.Module):
         return self.net(th.cat([self.obs_normalizer(obs), action], dim=-1))
 
     def forward(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
-        """:return: the predicted next observation, (N, obs_dim)."""
-        return obs + self.delta_normalizer.inverse(self.normalised_delta(obs, action))
+        """:return: the predicted next observation, kept inside the replay data's box, (N, obs_dim)."""
+        return self.state_bounds(obs + self.delta_normalizer.inverse(self.normalised_delta(obs, action)))
 
     def loss(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
         """:return: MSE between predicted and true normalised deltas."""
@@ -191,18 +219,31 @@ class ValueCritic(nn.Module):
 
     :param obs_dim: observation size
     :param obs_normalizer: shared observation normaliser
+    :param value_bounds: shared range ``[min r, max r] / (1 - gamma)`` of possible values
     :param net_arch: hidden layer sizes
     :param activation_fn: activation
     """
 
-    def __init__(self, obs_dim: int, obs_normalizer: Normalizer, net_arch: list[int], activation_fn: type[nn.Module]):
+    def __init__(
+        self,
+        obs_dim: int,
+        obs_normalizer: Normalizer,
+        value_bounds: Bounds,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+    ):
         super().__init__()
         self.obs_normalizer = obs_normalizer
+        self.value_bounds = value_bounds
         self.net = mlp(obs_dim, 1, net_arch, activation_fn)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """:return: ``V(s)``, (N,)."""
         return self.net(self.obs_normalizer(obs)).squeeze(-1)
+
+    def bounded(self, obs: th.Tensor) -> th.Tensor:
+        """:return: ``V(s)`` clipped to the discounted returns the replay rewards allow, (N,)."""
+        return self.value_bounds(self(obs))
 
 
 def gaussian_log_prob(action: th.Tensor, mean: th.Tensor, std: float) -> th.Tensor:
@@ -292,8 +333,9 @@ class CriticPI2Policy(BasePolicy):
         self.obs_normalizer = Normalizer(obs_dim)
         self.dynamics = DynamicsModel(obs_dim, act_dim, self.obs_normalizer, *args)
         self.actor = Actor(obs_dim, act_dim, self.obs_normalizer, *args, std=self.actor_std)
-        self.critic = ValueCritic(obs_dim, self.obs_normalizer, *args)
-        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, *args)
+        self.value_bounds = Bounds(1)
+        self.critic = ValueCritic(obs_dim, self.obs_normalizer, self.value_bounds, *args)
+        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, self.value_bounds, *args)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.reward_model = RewardModel(obs_dim, act_dim, self.obs_normalizer, *args) if self.reward_fn is None else None

@@ -17,10 +17,15 @@ def test_folded_networks_compute_the_modules(act_dim, net_arch, activation):
     data = th.randn(500, 5, generator=gen) * 3 + 1
     policy.obs_normalizer.update(data)
     policy.dynamics.delta_normalizer.update(th.randn(500, 5, generator=gen) * 0.1 + 0.02)
+    policy.dynamics.state_bounds.set(th.full((5,), -4.0), th.full((5,), 4.0))
+    policy.value_bounds.set(-0.05, 0.05)
     obs = th.randn(64, 5, generator=gen) * 3
     action = th.rand(64, act_dim, generator=gen) * 2 - 1
     with th.inference_mode():
         nets = PlanningNetworks(policy.dynamics, policy.actor, policy.critic)
         th.testing.assert_close(nets.dynamics(obs, action), policy.dynamics(obs, action), rtol=1e-5, atol=1e-5)
         th.testing.assert_close(nets.actor(obs), policy.actor(obs), rtol=1e-5, atol=1e-5)
-        th.testing.assert_close(nets.value(obs), policy.critic(obs), rtol=1e-5, atol=1e-5)
+        th.testing.assert_close(nets.value(obs), policy.critic.bounded(obs), rtol=1e-5, atol=1e-5)
+        # The bounds bind: imagined states and values stay in the box.
+        assert nets.dynamics(obs * 10, action).abs().max() <= 4.0
+        assert nets.value(obs * 10).abs().max() <= 0.05
