@@ -1,5 +1,5 @@
 # Critic PI2 (rl-zoo3 format: env-id keys, n_timesteps, policy, constructor arguments).
-# These are the class defaults written out; they are the settings the README's figures were measured with.
+# The class defaults written out (InvertedDoublePendulum-v5 adds more updates); the README's figures used these.
 default: &default
   policy: "MlpPolicy"
   learning_rate: 0.001
@@ -29,3 +29,5 @@ InvertedPendulum-v5:
 InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
+  # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
+  gradient_steps: 500
