@@ -64,6 +64,10 @@ class CriticPI2(OffPolicyAlgorithm):
     :param c_bar: truncation level of the V-trace trace coefficients
     :param vtrace_target: target policy of V-trace: ``"actor"`` (the current actor, as in the paper) or
         ``"behaviour"`` (importance ratios of 1: n-step TD of the policy that collected the data, the planner)
+    :param state_bound_margin: imagined states are clipped to the replay data's box widened by this
+        fraction of its width on each side; None (default): no clipping
+    :param bound_values: clip the critic's values, in the planner and in V-trace targets, to
+        ``[min(0, min r), max(0, max r)] / (1 - gamma)`` of the replay rewards
     :param reward_model: ``"auto"`` (known functions when the env id is registered, else learned),
         ``"known"`` (fail if there are none) or ``"learned"``
     :param reward_fn: your own ``r(s, a, s')`` on batched tensors in env units (needs ``termination_fn``)
@@ -110,6 +114,8 @@ class CriticPI2(OffPolicyAlgorithm):
         rho_bar: float = 1.0,
         c_bar: float = 1.0,
         vtrace_target: str = "behaviour",
+        state_bound_margin: float | None = None,
+        bound_values: bool = False,
         reward_model: str = "auto",
         reward_fn: RewardFn | None = None,
         termination_fn: TerminationFn | None = None,
@@ -162,6 +168,8 @@ class CriticPI2(OffPolicyAlgorithm):
         self.rho_bar = rho_bar
         self.c_bar = c_bar
         self.vtrace_target = vtrace_target
+        self.state_bound_margin = state_bound_margin
+        self.bound_values = bound_values
         self.reward_model = reward_model
         self.reward_fn = reward_fn
         self.termination_fn = termination_fn
@@ -377,15 +385,17 @@ class CriticPI2(OffPolicyAlgorithm):
         next_t = th.as_tensor(next_obs, dtype=th.float32, device=self.device)
         self.policy.obs_normalizer.update(obs_t)
         self.policy.dynamics.delta_normalizer.update(next_t - obs_t)
-        # Imagined states stay within the data's box (plus 10% of its width); values within what the
-        # rewards allow: [min(0, min r), max(0, max r)] / (1 - gamma).
-        low, high = th.minimum(obs_t.min(dim=0).values, next_t.min(dim=0).values), next_t.max(dim=0).values
-        high = th.maximum(high, obs_t.max(dim=0).values)
-        margin = 0.1 * (high - low)
-        self.policy.dynamics.state_bounds.set(low - margin, high + margin)
-        rewards_t = th.as_tensor(rewards, dtype=th.float32)
-        horizon = 1.0 / (1.0 - self.gamma)
-        self.policy.value_bounds.set(rewards_t.min().clamp(max=0.0) * horizon, rewards_t.max().clamp(min=0.0) * horizon)
+        # Optionally keep imagined states within the data's box (plus a margin) and values within
+        # what the rewards allow: [min(0, min r), max(0, max r)] / (1 - gamma).
+        if self.state_bound_margin is not None:
+            low = th.minimum(obs_t.min(dim=0).values, next_t.min(dim=0).values)
+            high = th.maximum(obs_t.max(dim=0).values, next_t.max(dim=0).values)
+            margin = self.state_bound_margin * (high - low)
+            self.policy.dynamics.state_bounds.set(low - margin, high + margin)
+        if self.bound_values:
+            rewards_t = th.as_tensor(rewards, dtype=th.float32)
+            horizon = 1.0 / (1.0 - self.gamma)
+            self.policy.value_bounds.set(rewards_t.min().clamp(max=0.0) * horizon, rewards_t.max().clamp(min=0.0) * horizon)
         if self.policy.reward_model is not None:
             self.policy.reward_model.reward_normalizer.update(
                 th.as_tensor(rewards, dtype=th.float32, device=self.device).unsqueeze(-1)
