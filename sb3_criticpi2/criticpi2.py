@@ -288,7 +288,11 @@ class CriticPI2(OffPolicyAlgorithm):
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
-        self.policy.seed(self.seed)
+        # The planner's seed is kept with the model, so deterministic actions survive save/load
+        # also for an unseeded model (which draws one from numpy's global generator).
+        if getattr(self, "planner_seed", None) is None:
+            self.planner_seed = self.seed if self.seed is not None else int(np.random.randint(2**31 - 1))
+        self.policy.seed(self.planner_seed)
         self._convert_train_freq()
 
     def set_random_seed(self, seed: int | None = None) -> None:
@@ -298,7 +302,8 @@ class CriticPI2(OffPolicyAlgorithm):
         :param seed: the seed
         """
         super().set_random_seed(seed)
-        if getattr(self, "policy", None) is not None:
+        if seed is not None and getattr(self, "policy", None) is not None:
+            self.planner_seed = seed
             self.policy.seed(seed)
 
     # ------------------------------------------------------------ collection

@@ -206,3 +206,13 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cpi2.zip"]
     monkeypatch.undo()
     assert CriticPI2.load(tmp_path / "cpi2").n_samples == FAST["n_samples"]
+
+
+def test_unseeded_model_keeps_its_planner_seed_through_save_load(tmp_path):
+    model = make_model(seed=None)
+    other = make_model(seed=None)
+    assert model.planner_seed != other.planner_seed
+    obs = np.stack([model.observation_space.sample() for _ in range(3)])
+    model.save(tmp_path / "m")
+    loaded = CriticPI2.load(tmp_path / "m")
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
