@@ -127,3 +127,18 @@ def test_bad_config_is_rejected():
         PlannerConfig(n_samples=0)
     with pytest.raises(ValueError, match="temperature"):
         PlannerConfig(temperature=0.0)
+
+
+def test_non_finite_scores_never_win_and_never_poison_the_mean():
+    actor, dynamics, reward, value = toy_problem()
+
+    def nan_for_negative_actions(s, a, s2):
+        r, done = never_ends(reward)(s, a, s2)
+        return th.where(a[:, 0] < 0, th.full_like(r, th.nan), r), done
+
+    obs = th.tensor([[0.1], [0.9]])  # optimum +1 and -0.6: the second optimum is only reachable via NaN candidates
+    for greedy in (True, False):
+        config = PlannerConfig(n_samples=64, n_iterations=3, horizon=1, greedy=greedy)
+        result = plan(obs, actor, dynamics, nan_for_negative_actions, value, config, 0.99, th.Generator().manual_seed(0))
+        assert th.isfinite(result.action).all() and th.isfinite(result.score).all()
+        assert (result.action >= 0).all()
