@@ -397,14 +397,12 @@ class CriticPI2(OffPolicyAlgorithm):
             high = th.maximum(obs_t.max(dim=0).values, next_t.max(dim=0).values)
             margin = self.state_bound_margin * (high - low)
             self.policy.dynamics.state_bounds.set(low - margin, high + margin)
+        rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
         if self.bound_values:
-            rewards_t = th.as_tensor(rewards, dtype=th.float32)
-            horizon = 1.0 / (1.0 - self.gamma)
-            self.policy.value_bounds.set(rewards_t.min().clamp(max=0.0) * horizon, rewards_t.max().clamp(min=0.0) * horizon)
+            scale = 1.0 / (1.0 - self.gamma)
+            self.policy.value_bounds.set(rewards_t.min().clamp(max=0.0) * scale, rewards_t.max().clamp(min=0.0) * scale)
         if self.policy.reward_model is not None:
-            self.policy.reward_model.reward_normalizer.update(
-                th.as_tensor(rewards, dtype=th.float32, device=self.device).unsqueeze(-1)
-            )
+            self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
@@ -440,7 +438,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 loss = loss + actor_loss
                 logs["actor_loss"].append(actor_loss.item())
 
-            # Critic: V-trace targets (eq. 15) over the sequence, target policy = the current actor.
+            # Critic: V-trace targets (eq. 15) over the sequence; target policy per ``vtrace_target``.
             with th.no_grad():
                 flat_obs = obs.reshape(batch * n, -1)
                 values = policy.critic_target.bounded(flat_obs).view(batch, n)

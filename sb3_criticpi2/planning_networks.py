@@ -91,10 +91,7 @@ class PlanningNetworks:
 
     def dynamics(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: predicted next observation, (N, obs_dim)."""
-        if action.shape[1] == 1:
-            pre = th.addcmul(th.addmm(self._dyn_b0, obs, self._dyn_state_w), action, self._dyn_action_w)
-        else:
-            pre = th.addmm(th.addmm(self._dyn_b0, obs, self._dyn_state_w), action, self._dyn_action_w)
+        pre = th.addmm(th.addmm(self._dyn_b0, obs, self._dyn_state_w), action, self._dyn_action_w)
         h = _hidden(self._dyn_act(pre), self._dyn_hidden, self._dyn_act)
         next_obs = th.addmm(self._dyn_out_b, h, self._dyn_out_w).add_(obs)
         return th.clamp(next_obs, self._state_low, self._state_high)

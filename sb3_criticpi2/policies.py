@@ -12,7 +12,7 @@ from torch.nn import functional as F
 
 from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
 from sb3_criticpi2.planning_networks import PlanningNetworks
-from sb3_criticpi2.rewards import OutcomeFn, RewardFn, TerminationFn
+from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
 
 
 def mlp(in_dim: int, out_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> nn.Sequential:
@@ -339,6 +339,11 @@ class CriticPI2Policy(BasePolicy):
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.reward_model = RewardModel(obs_dim, act_dim, self.obs_normalizer, *args) if self.reward_fn is None else None
+        self.known_task = (
+            None
+            if self.reward_fn is None or self.termination_fn is None
+            else KnownTask(self.reward_fn, self.termination_fn, obs_dim, self.outcome_fn)
+        )
         low = th.as_tensor(self.action_space.low, dtype=th.float32)
         high = th.as_tensor(self.action_space.high, dtype=th.float32)
         self.register_buffer("action_low", low, persistent=False)
@@ -396,12 +401,8 @@ class CriticPI2Policy(BasePolicy):
         """
         if self.reward_model is not None:
             return self.reward_model.reward(obs, action, next_obs), self.reward_model.terminated(next_obs)
-        assert self.reward_fn is not None and self.termination_fn is not None
-        env_action = self.unscale_action_tensor(action)
-        if self.outcome_fn is not None:
-            reward, terminated = self.outcome_fn(obs, env_action, next_obs)
-        else:
-            reward, terminated = self.reward_fn(obs, env_action, next_obs), self.termination_fn(next_obs)
+        assert self.known_task is not None
+        reward, terminated = self.known_task.outcome(obs, self.unscale_action_tensor(action), next_obs)
         return reward.to(obs.dtype), terminated.bool()
 
     def plan(self, obs: th.Tensor, deterministic: bool = False) -> PlanResult:
