@@ -54,7 +54,12 @@ class CriticPI2(OffPolicyAlgorithm):
     :param init_std: sampling std of the first PI2 iteration, in the normalised action box
     :param std_decay: factor applied to the sampling std after each iteration
     :param greedy: execute the best candidate seen instead of the final PI2 mean
-    :param use_critic: score with the n-step TD return + V; False: Monte Carlo over the horizon (ablation)
+    :param use_critic: score with the n-step TD return + V; False: Monte Carlo over the horizon (ablation;
+        the critic is then not trained either)
+    :param open_loop: perturb and optimise whole action sequences of ``horizon`` steps (the PI2 baseline);
+        False (Critic PI2): only the first action, the actor acting afterwards
+    :param sampling: ``"gaussian"`` candidates around the mean, or ``"uniform"`` over the action box
+        (random-shooting MPC)
     :param train_actor: train the actor by imitation of expert actions; False leaves it at its
         initialisation (ablation)
     :param actor_std: the actor's fixed sigma, in the normalised action box
@@ -107,6 +112,8 @@ class CriticPI2(OffPolicyAlgorithm):
         std_decay: float = 0.5,
         greedy: bool = True,
         use_critic: bool = True,
+        open_loop: bool = False,
+        sampling: str = "gaussian",
         train_actor: bool = True,
         actor_std: float = 0.1,
         exploration_noise: float = 0.1,
@@ -161,6 +168,8 @@ class CriticPI2(OffPolicyAlgorithm):
         self.std_decay = std_decay
         self.greedy = greedy
         self.use_critic = use_critic
+        self.open_loop = open_loop
+        self.sampling = sampling
         self.train_actor = train_actor
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
@@ -190,6 +199,8 @@ class CriticPI2(OffPolicyAlgorithm):
             std_decay=self.std_decay,
             greedy=self.greedy,
             use_critic=self.use_critic,
+            open_loop=self.open_loop,
+            sampling=self.sampling,
         )
 
     def _env_id(self) -> str | None:
@@ -439,31 +450,33 @@ class CriticPI2(OffPolicyAlgorithm):
                 logs["actor_loss"].append(actor_loss.item())
 
             # Critic: V-trace targets (eq. 15) over the sequence; target policy per ``vtrace_target``.
-            with th.no_grad():
-                flat_obs = obs.reshape(batch * n, -1)
-                values = policy.critic_target.bounded(flat_obs).view(batch, n)
-                next_values = policy.critic_target.bounded(next_obs.reshape(batch * n, -1)).view(batch, n)
-                if self.vtrace_target == "actor":
-                    log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
-                    log_rhos = log_pi - seq.behaviour_log_probs
-                else:
-                    log_rhos = th.zeros_like(seq.rewards)
-                targets = vtrace_targets(
-                    values,
-                    next_values,
-                    seq.rewards,
-                    seq.terminations,
-                    log_rhos,
-                    seq.mask,
-                    self.gamma,
-                    self.rho_bar,
-                    self.c_bar,
-                )
-            predicted = policy.critic(obs0)
-            critic_loss = F.mse_loss(predicted, targets)
-            loss = loss + critic_loss
-            logs["critic_loss"].append(critic_loss.item())
-            logs["value"].append(predicted.mean().item())
+            # Planners that do not bootstrap (Monte Carlo scoring) have no use for it.
+            if self.use_critic:
+                with th.no_grad():
+                    flat_obs = obs.reshape(batch * n, -1)
+                    values = policy.critic_target.bounded(flat_obs).view(batch, n)
+                    next_values = policy.critic_target.bounded(next_obs.reshape(batch * n, -1)).view(batch, n)
+                    if self.vtrace_target == "actor":
+                        log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
+                        log_rhos = log_pi - seq.behaviour_log_probs
+                    else:
+                        log_rhos = th.zeros_like(seq.rewards)
+                    targets = vtrace_targets(
+                        values,
+                        next_values,
+                        seq.rewards,
+                        seq.terminations,
+                        log_rhos,
+                        seq.mask,
+                        self.gamma,
+                        self.rho_bar,
+                        self.c_bar,
+                    )
+                predicted = policy.critic(obs0)
+                critic_loss = F.mse_loss(predicted, targets)
+                loss = loss + critic_loss
+                logs["critic_loss"].append(critic_loss.item())
+                logs["value"].append(predicted.mean().item())
 
             if not th.isfinite(loss):
                 raise RuntimeError(
@@ -474,7 +487,8 @@ class CriticPI2(OffPolicyAlgorithm):
             policy.optimizer.zero_grad()
             loss.backward()
             policy.optimizer.step()
-            polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+            if self.use_critic:
+                polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

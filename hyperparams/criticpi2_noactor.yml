@@ -1,0 +1,11 @@
+# Ablation of Critic PI2 (paper Fig. 4): criticpi2.yml with train_actor set to false.
+InvertedPendulum-v5:
+  policy: "MlpPolicy"
+  n_timesteps: 10000
+  train_actor: false
+
+InvertedDoublePendulum-v5:
+  policy: "MlpPolicy"
+  n_timesteps: 20000
+  gradient_steps: 500
+  train_actor: false

@@ -1,0 +1,11 @@
+# Ablation of Critic PI2 (paper Fig. 4): criticpi2.yml with use_critic set to false.
+InvertedPendulum-v5:
+  policy: "MlpPolicy"
+  n_timesteps: 10000
+  use_critic: false
+
+InvertedDoublePendulum-v5:
+  policy: "MlpPolicy"
+  n_timesteps: 20000
+  gradient_steps: 500
+  use_critic: false

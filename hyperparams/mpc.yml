@@ -1,0 +1,20 @@
+# Random-shooting MPC (sb3_criticpi2.MPC, Nagabandi et al. 2018): K = 1000 uniform sequences of
+# horizon 50, one iteration, best sequence's first action; same model learning as Critic PI2.
+default: &default
+  policy: "MlpPolicy"
+  n_samples: 1000
+  n_iterations: 1
+  horizon: 50
+  use_critic: false
+  greedy: true
+  open_loop: true
+  sampling: "uniform"
+
+InvertedPendulum-v5:
+  <<: *default
+  n_timesteps: 10000
+
+InvertedDoublePendulum-v5:
+  <<: *default
+  n_timesteps: 20000
+  gradient_steps: 500

@@ -1,0 +1,19 @@
+# PI2 baseline (sb3_criticpi2.PI2): open-loop sequences of horizon 50, Monte Carlo scoring, no critic,
+# no greedy keep-best; same K, M, sampling std and model learning as Critic PI2 (criticpi2.yml).
+default: &default
+  policy: "MlpPolicy"
+  horizon: 50
+  use_critic: false
+  greedy: false
+  open_loop: true
+  n_samples: 128
+  n_iterations: 3
+
+InvertedPendulum-v5:
+  <<: *default
+  n_timesteps: 10000
+
+InvertedDoublePendulum-v5:
+  <<: *default
+  n_timesteps: 20000
+  gradient_steps: 500

@@ -1,0 +1,13 @@
+# SB3's SAC at the settings of the reference figures (DESIGN.md sec. 5): its defaults (256x256 nets,
+# lr 3e-4, automatic entropy) with 1000 random steps first.
+default: &default
+  policy: "MlpPolicy"
+  learning_starts: 1000
+
+InvertedPendulum-v5:
+  <<: *default
+  n_timesteps: 20000
+
+InvertedDoublePendulum-v5:
+  <<: *default
+  n_timesteps: 20000

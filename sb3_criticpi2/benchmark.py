@@ -1,0 +1,263 @@
+"""
+Run the matrix algorithms x envs x seeds through :mod:`sb3_criticpi2.train`, one process per run.
+
+Runs land in rl-zoo3's layout (``<folder>/<algo>/<env>_<run>/``: ``evaluations.npz``, monitor csv,
+``<env>/config.yml``, the final model) and each run's output goes to
+``<folder>/benchmark/<algo>_<env>_seed<seed>.log``. A run counts as finished when its final model
+exists and holds at least the requested number of env steps; finished runs are skipped, so an
+interrupted benchmark resumes where it stopped. Two runs of the same algorithm and env never start
+at the same time (the zoo numbers run folders when a run starts).
+
+Example::
+
+    python -m sb3_criticpi2.benchmark --algos criticpi2 pi2 mpc ddpg sac \\
+        --envs InvertedPendulum-v5 InvertedDoublePendulum-v5 --seeds 0 1 2 3 4 --n-jobs 2 -f logs
+"""
+
+import argparse
+import itertools
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from sb3_criticpi2.zoo import check_config, default_config, load_hyperparams, register
+
+
+@dataclass(frozen=True)
+class Run:
+    """One cell of the matrix."""
+
+    algo: str
+    env: str
+    seed: int
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """A run folder of the zoo layout and what it says about itself."""
+
+    path: Path
+    algo: str
+    env: str
+    seed: int
+    n_timesteps: int  # env steps the run was asked for
+    done_timesteps: int | None  # env steps held by its final model; None: no final model
+
+
+def _model_timesteps(model_path: Path) -> int | None:
+    """:return: ``num_timesteps`` stored in an SB3 zip, or None when missing or unreadable."""
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            data = json.loads(archive.read("data"))
+        return int(data["num_timesteps"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def find_runs(folder: str | Path, algo: str | None = None) -> list[RunRecord]:
+    """
+    Every zoo run folder under ``folder`` (``<folder>/<algo>/<env>_<run>/<env>/args.yml``).
+
+    :param folder: the log folder (``-f``)
+    :param algo: only this algorithm
+    :return: the runs found, sorted by path
+    """
+    records = []
+    for args_path in sorted(Path(folder).glob("*/*/*/args.yml")):
+        run_dir = args_path.parent.parent
+        try:
+            with open(args_path) as f:
+                args = yaml.load(f, Loader=yaml.UnsafeLoader)
+            with open(args_path.parent / "config.yml") as f:
+                config = yaml.load(f, Loader=yaml.UnsafeLoader)
+        except (OSError, yaml.YAMLError):
+            continue
+        if not isinstance(args, dict) or (algo is not None and args.get("algo") != algo):
+            continue
+        env_id = str(args["env"])
+        requested = int(args.get("n_timesteps", -1))
+        if requested <= 0:
+            requested = int(float(dict(config).get("n_timesteps", 0)))
+        records.append(
+            RunRecord(
+                path=run_dir,
+                algo=str(args["algo"]),
+                env=env_id,
+                seed=int(args["seed"]),
+                n_timesteps=requested,
+                done_timesteps=_model_timesteps(run_dir / f"{env_id}.zip"),
+            )
+        )
+    return records
+
+
+def is_finished(record: RunRecord) -> bool:
+    """:return: whether the run's final model holds the env steps it was asked for."""
+    return record.done_timesteps is not None and record.done_timesteps >= record.n_timesteps
+
+
+def finished_runs(folder: str | Path) -> dict[Run, RunRecord]:
+    """:return: the latest finished run folder of each (algo, env, seed)."""
+    out: dict[Run, RunRecord] = {}
+    for record in find_runs(folder):
+        if is_finished(record):
+            out[Run(record.algo, record.env, record.seed)] = record
+    return out
+
+
+def requested_timesteps(config: str, env_id: str) -> int:
+    """:return: ``n_timesteps`` of the env's entry (or ``default``) in a zoo hyperparameter file."""
+    content = load_hyperparams(config)
+    return int(float(content.get(env_id, content.get("default", {})).get("n_timesteps", 0)))
+
+
+def train_command(run: Run, folder: str, config: str, extra: list[str]) -> list[str]:
+    """:return: the command line of one run."""
+    return [
+        sys.executable,
+        "-m",
+        "sb3_criticpi2.train",
+        "--algo",
+        run.algo,
+        "--env",
+        run.env,
+        "--seed",
+        str(run.seed),
+        "-f",
+        folder,
+        "-conf",
+        config,
+        *extra,
+    ]
+
+
+def run_matrix(
+    runs: list[Run],
+    folder: str,
+    configs: dict[str, str],
+    extra: list[str],
+    n_jobs: int,
+) -> dict[Run, int]:
+    """
+    Run the given cells, ``n_jobs`` at a time, never two of the same (algo, env) at once.
+
+    :param runs: the cells to run
+    :param folder: log folder
+    :param configs: algorithm -> hyperparameter file
+    :param extra: further zoo flags for every run
+    :param n_jobs: parallel processes
+    :return: exit status of each run
+    """
+    log_dir = Path(folder) / "benchmark"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    pending = list(runs)
+    busy: set[tuple[str, str]] = set()
+    status: dict[Run, int] = {}
+    lock = threading.Condition()
+
+    def take() -> Run | None:
+        with lock:
+            while True:
+                if not pending:
+                    return None
+                for i, run in enumerate(pending):
+                    if (run.algo, run.env) not in busy:
+                        busy.add((run.algo, run.env))
+                        return pending.pop(i)
+                lock.wait()
+
+    def worker() -> None:
+        while (run := take()) is not None:
+            log_path = log_dir / f"{run.algo}_{run.env}_seed{run.seed}.log"
+            start = time.time()
+            print(f"start  {run.algo} {run.env} seed {run.seed} (log: {log_path})", flush=True)
+            with open(log_path, "w") as log:
+                rc = subprocess.call(train_command(run, folder, configs[run.algo], extra), stdout=log, stderr=subprocess.STDOUT)
+            print(f"{'done' if rc == 0 else 'FAILED'}   {run.algo} {run.env} seed {run.seed}: {time.time() - start:.0f} s", flush=True)
+            with lock:
+                status[run] = rc
+                busy.discard((run.algo, run.env))
+                lock.notify_all()
+
+    threads = [threading.Thread(target=worker) for _ in range(max(1, n_jobs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return status
+
+
+def main(argv: list[str] | None = None) -> None:
+    """
+    Command-line entry point.
+
+    :param argv: command-line arguments (default: ``sys.argv[1:]``)
+    """
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algos", nargs="+", required=True, help="algorithm names (see sb3_criticpi2.zoo)")
+    parser.add_argument("--envs", nargs="+", required=True, help="gymnasium env ids")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--n-jobs", type=int, default=1, help="runs in parallel (one process each)")
+    parser.add_argument("-f", "--log-folder", default="logs")
+    parser.add_argument("--conf-dir", default=None, help="folder of <algo>.yml files (default: hyperparams/)")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="env steps per run (default: the yaml's)")
+    parser.add_argument("--eval-freq", type=int, default=1000)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--n-eval-envs", type=int, default=5, help="evaluation envs (one batched planner call)")
+    parser.add_argument("--dry-run", action="store_true", help="print what would run")
+    args, zoo_extra = parser.parse_known_args(argv)
+
+    register()
+    configs = {}
+    for algo in args.algos:
+        config = os.path.join(args.conf_dir, f"{algo}.yml") if args.conf_dir else default_config(algo)
+        if config is None:
+            raise SystemExit(f"error: no hyperparams/{algo}.yml for algorithm {algo!r}; give --conf-dir")
+        for env_id in args.envs:
+            try:
+                check_config(algo, env_id, config)
+            except (ValueError, FileNotFoundError) as e:
+                raise SystemExit(f"error: {e}") from e
+        configs[algo] = config
+
+    extra = [
+        "--eval-freq",
+        str(args.eval_freq),
+        "--eval-episodes",
+        str(args.eval_episodes),
+        "--n-eval-envs",
+        str(args.n_eval_envs),
+        "-n",
+        str(args.n_timesteps),
+        *zoo_extra,
+    ]
+    done = finished_runs(args.log_folder)
+    todo = []
+    for algo, env_id, seed in itertools.product(args.algos, args.envs, args.seeds):
+        run = Run(algo, env_id, seed)
+        target = args.n_timesteps if args.n_timesteps > 0 else requested_timesteps(configs[algo], env_id)
+        if run in done and done[run].done_timesteps >= target:
+            print(f"skip   {algo} {env_id} seed {seed}: finished in {done[run].path}")
+        else:
+            todo.append(run)
+    print(f"{len(todo)} runs to do, {args.n_jobs} at a time")
+    if args.dry_run:
+        for run in todo:
+            print(" ".join(train_command(run, args.log_folder, configs[run.algo], extra)))
+        return
+    status = run_matrix(todo, args.log_folder, configs, extra, args.n_jobs)
+    failed = [run for run, rc in status.items() if rc != 0]
+    if failed:
+        raise SystemExit(f"{len(failed)} run(s) failed: " + ", ".join(f"{r.algo}/{r.env}/seed{r.seed}" for r in failed))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,238 @@
+"""
+Our algorithms in rl-zoo3: names, hyperparameter samplers for ``-optimize``, and checks of a
+hyperparameter file before the zoo builds anything.
+
+Names (``--algo``):
+
+- ``criticpi2``: :class:`~sb3_criticpi2.CriticPI2`
+- ``pi2``: :class:`~sb3_criticpi2.PI2` (horizon-50 open-loop PI2, Monte Carlo scoring)
+- ``mpc``: :class:`~sb3_criticpi2.MPC` (random shooting, horizon 50, K = 1000)
+- ``criticpi2_nocritic``, ``criticpi2_nogreedy``, ``criticpi2_noactor``: the ablations of the paper's
+  Fig. 4, :class:`~sb3_criticpi2.CriticPI2` with ``use_critic``, ``greedy`` or ``train_actor`` set
+  to False in their ``hyperparams/<name>.yml``
+- ``ddpg``, ``sac`` and every other algorithm of rl-zoo3 stay as they are.
+"""
+
+import difflib
+import inspect
+import os
+from pathlib import Path
+from typing import Any
+
+import optuna
+import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_criticpi2.baselines import MPC, PI2
+from sb3_criticpi2.criticpi2 import CriticPI2
+
+ALGORITHMS: dict[str, type[BaseAlgorithm]] = {
+    "criticpi2": CriticPI2,
+    "pi2": PI2,
+    "mpc": MPC,
+    "criticpi2_nocritic": CriticPI2,
+    "criticpi2_nogreedy": CriticPI2,
+    "criticpi2_noactor": CriticPI2,
+}
+
+# Keys of a zoo hyperparameter entry that the ExperimentManager consumes itself (not constructor arguments).
+ZOO_KEYS = frozenset(
+    {
+        "n_timesteps",
+        "n_envs",
+        "normalize",
+        "normalize_kwargs",
+        "frame_stack",
+        "env_wrapper",
+        "vec_env_wrapper",
+        "callback",
+        "env_kwargs",
+        "monitor_kwargs",
+        "noise_type",
+        "noise_std",
+    }
+)
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
+
+
+def sample_criticpi2_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna search space of Critic PI2 (and its ablations) for rl-zoo3's ``-optimize``.
+
+    :param trial: the optuna trial
+    :param n_actions: action dimension (unused)
+    :param n_envs: number of envs (unused)
+    :param additional_args: zoo extras (unused)
+    :return: constructor arguments
+    """
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [100, 250, 500]),
+        "tau": trial.suggest_float("tau", 1e-3, 5e-2, log=True),
+        "n_samples": trial.suggest_categorical("n_samples", [32, 64, 128, 256]),
+        "horizon": trial.suggest_int("horizon", 1, 5),
+        "temperature": trial.suggest_float("temperature", 0.02, 1.0, log=True),
+        "init_std": trial.suggest_float("init_std", 0.1, 1.0),
+        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
+    }
+
+
+def sample_pi2_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna search space of the PI2 baseline.
+
+    :param trial: the optuna trial
+    :param n_actions: action dimension (unused)
+    :param n_envs: number of envs (unused)
+    :param additional_args: zoo extras (unused)
+    :return: constructor arguments
+    """
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "n_samples": trial.suggest_categorical("n_samples", [64, 128, 256]),
+        "temperature": trial.suggest_float("temperature", 0.02, 1.0, log=True),
+        "init_std": trial.suggest_float("init_std", 0.1, 1.0),
+        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
+    }
+
+
+def sample_mpc_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna search space of the random-shooting MPC baseline.
+
+    :param trial: the optuna trial
+    :param n_actions: action dimension (unused)
+    :param n_envs: number of envs (unused)
+    :param additional_args: zoo extras (unused)
+    :return: constructor arguments
+    """
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "n_samples": trial.suggest_categorical("n_samples", [250, 500, 1000]),
+        "horizon": trial.suggest_categorical("horizon", [10, 25, 50]),
+        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
+    }
+
+
+SAMPLERS = {
+    "criticpi2": sample_criticpi2_params,
+    "pi2": sample_pi2_params,
+    "mpc": sample_mpc_params,
+    "criticpi2_nocritic": sample_criticpi2_params,
+    "criticpi2_nogreedy": sample_criticpi2_params,
+    "criticpi2_noactor": sample_criticpi2_params,
+}
+
+
+def _identity(params: dict[str, Any]) -> dict[str, Any]:
+    return dict(params)
+
+
+def register() -> None:
+    """Add our algorithms and their samplers to rl-zoo3's shared tables (train, enjoy, record_video)."""
+    from rl_zoo3 import hyperparams_opt, utils
+
+    utils.ALGOS.update(ALGORITHMS)
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
+    hyperparams_opt.HYPERPARAMS_CONVERTER.update({name: _identity for name in SAMPLERS})
+
+
+def default_config(algo: str) -> str | None:
+    """
+    :param algo: algorithm name
+    :return: ``hyperparams/<algo>.yml`` of the working directory, else of this project's checkout; None if neither
+    """
+    for folder in (Path.cwd() / "hyperparams", HYPERPARAMS_DIR):
+        path = folder / f"{algo}.yml"
+        if path.is_file():
+            return str(path)
+    return None
+
+
+def constructor_arguments(algo_class: type[BaseAlgorithm]) -> set[str]:
+    """
+    :param algo_class: an SB3 algorithm class
+    :return: the keyword arguments its constructor (and those of its bases it forwards to) accepts
+    """
+    names: set[str] = set()
+    for cls in algo_class.__mro__:
+        if cls is BaseAlgorithm or not issubclass(cls, BaseAlgorithm):
+            break
+        params = inspect.signature(cls.__init__).parameters
+        names |= {n for n, p in params.items() if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+        if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
+            break
+    return names - {"self", "env", "_init_setup_model"}
+
+
+def load_hyperparams(path: str) -> dict[str, Any]:
+    """
+    Read a zoo hyperparameter file, with errors that name it.
+
+    :param path: the yaml file
+    :return: its content (env id -> hyperparameters)
+    """
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"Hyperparameter file {path!r} not found")
+    try:
+        with open(path) as f:
+            content = yaml.safe_load(f)
+    except yaml.YAMLError as e:
+        raise ValueError(f"Hyperparameter file {path!r} is not valid yaml: {e}") from e
+    if not isinstance(content, dict) or not all(isinstance(v, dict) for v in content.values()):
+        raise ValueError(
+            f"Hyperparameter file {path!r} must map env ids to dicts of hyperparameters (rl-zoo3 format), "
+            f"got {type(content).__name__}"
+        )
+    return content
+
+
+def check_hyperparams(algo: str, algo_class: type[BaseAlgorithm], hyperparams: dict[str, Any], source: str) -> None:
+    """
+    Fail on a key that is neither a constructor argument of the algorithm nor one rl-zoo3 consumes.
+
+    :param algo: algorithm name, for the message
+    :param algo_class: its class
+    :param hyperparams: one env's entry (after command-line overrides)
+    :param source: where the entry came from, for the message (file and env id)
+    """
+    valid = constructor_arguments(algo_class) | ZOO_KEYS
+    unknown = sorted(set(hyperparams) - valid)
+    if unknown:
+        hints = []
+        for key in unknown:
+            close = difflib.get_close_matches(key, sorted(valid), n=1)
+            hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise ValueError(
+            f"{source}: unknown hyperparameter(s) {', '.join(hints)} for {algo} ({algo_class.__name__}); "
+            f"expected constructor arguments of {algo_class.__name__} or rl-zoo3 keys {sorted(ZOO_KEYS)}"
+        )
+    if "policy" not in hyperparams:
+        raise ValueError(f"{source}: missing key 'policy' (e.g. policy: 'MlpPolicy')")
+
+
+def check_config(algo: str, env_id: str, config: str, overrides: dict[str, Any] | None = None) -> None:
+    """
+    Check the hyperparameters a zoo run will use, before any env or model is built: the file parses,
+    has an entry for the env (or ``default``), and every key is valid for the algorithm.
+
+    :param algo: algorithm name (a key of rl-zoo3's ``ALGOS`` once :func:`register` ran)
+    :param env_id: gymnasium env id
+    :param config: the yaml file
+    :param overrides: ``-params`` given on the command line
+    """
+    from rl_zoo3.utils import ALGOS
+
+    if algo not in ALGOS:
+        close = difflib.get_close_matches(algo, sorted(ALGOS), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"Unknown algorithm {algo!r}{hint}; choose from {sorted(ALGOS)}")
+    if not config.endswith((".yml", ".yaml")):
+        return  # python configs are the zoo's business
+    content = load_hyperparams(config)
+    key = env_id if env_id in content else "default" if "default" in content else None
+    if key is None:
+        raise ValueError(f"{config}: no entry for env {env_id!r} (nor 'default'); entries: {sorted(content)}")
+    hyperparams = {**content[key], **(overrides or {})}
+    check_hyperparams(algo, ALGOS[algo], hyperparams, f"{config} [{key}]")
