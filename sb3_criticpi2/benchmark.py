@@ -179,9 +179,11 @@ def run_matrix(
             log_path = log_dir / f"{run.algo}_{run.env}_seed{run.seed}.log"
             start = time.time()
             print(f"start  {run.algo} {run.env} seed {run.seed} (log: {log_path})", flush=True)
+            command = train_command(run, folder, configs[run.algo], extra)
             with open(log_path, "w") as log:
-                rc = subprocess.call(train_command(run, folder, configs[run.algo], extra), stdout=log, stderr=subprocess.STDOUT)
-            print(f"{'done' if rc == 0 else 'FAILED'}   {run.algo} {run.env} seed {run.seed}: {time.time() - start:.0f} s", flush=True)
+                rc = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT)
+            outcome = "done" if rc == 0 else f"FAILED (exit {rc})"
+            print(f"{outcome} {run.algo} {run.env} seed {run.seed}: {time.time() - start:.0f} s", flush=True)
             with lock:
                 status[run] = rc
                 busy.discard((run.algo, run.env))

@@ -78,7 +78,7 @@ def mean_std(per_seed: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.nda
     :return: steps, mean, std
     """
     common = sorted(set.intersection(*(set(steps.tolist()) for steps, _ in per_seed.values())))
-    table = np.array([[dict(zip(s.tolist(), r))[t] for t in common] for s, r in per_seed.values()])  # (seeds, E)
+    table = np.array([[dict(zip(s.tolist(), r, strict=True))[t] for t in common] for s, r in per_seed.values()])  # (seeds, E)
     return np.array(common), table.mean(axis=0), table.std(axis=0)
 
 
@@ -132,13 +132,16 @@ def threshold_table(curves: dict) -> tuple[str, dict]:
         threshold = THRESHOLDS.get(env_id)
         if threshold is None:
             continue
-        for algo in sorted(curves[env_id], key=lambda a: (BASELINES + ABLATIONS).index(a) if a in BASELINES + ABLATIONS else 99):
+        order = BASELINES + ABLATIONS
+        for algo in sorted(curves[env_id], key=lambda a: order.index(a) if a in order else len(order)):
             per_seed = curves[env_id][algo]
             hits = {seed: steps_to_threshold(s, r, threshold) for seed, (s, r) in sorted(per_seed.items())}
             budget = {seed: int(s[-1]) for seed, (s, _) in per_seed.items()}
             reached = [v for v in hits.values() if v is not None]
-            median = f"{np.median(reached):.0f}" if len(reached) == len(hits) else (
-                f"{np.median(reached):.0f} of those reaching" if reached else "not reached"
+            median = (
+                f"{np.median(reached):.0f}"
+                if len(reached) == len(hits)
+                else (f"{np.median(reached):.0f} of those reaching" if reached else "not reached")
             )
             span = f"{min(reached)}-{max(reached)}" if reached else "-"
             each = ", ".join(f"{seed}: {v if v is not None else f'not in {budget[seed]}'}" for seed, v in hits.items())
@@ -201,9 +204,8 @@ def cost_table(rows: dict[str, dict], env_id: str) -> str:
         paper = PAPER_COST_S.get(algo)
         paper_ratio = f"{paper / PAPER_COST_S['criticpi2']:.3g}x" if paper is not None else "-"
         paper_ms = f"{1000 * paper:.1f} ms" if paper is not None else "-"
-        lines.append(
-            f"| {LABELS.get(algo, algo)} | {row['mean_ms']:.3f} | {row['median_ms']:.3f} | {ratio} | {paper_ms} | {paper_ratio} |"
-        )
+        name = LABELS.get(algo, algo)
+        lines.append(f"| {name} | {row['mean_ms']:.3f} | {row['median_ms']:.3f} | {ratio} | {paper_ms} | {paper_ratio} |")
     return "\n".join(lines) + "\n"
 
 
