@@ -1,7 +1,9 @@
 # Critic PI2 (rl-zoo3 format: env-id keys, n_timesteps, policy, constructor arguments).
 # The class defaults written out (InvertedDoublePendulum-v5 adds more updates); the README's figures used these.
 default: &default
+  # Any other Box env (learned reward and termination for the planners) uses this entry.
   policy: "MlpPolicy"
+  n_timesteps: 20000
   learning_rate: 0.001
   batch_size: 256
   learning_starts: 250

@@ -1,7 +1,9 @@
 # Random-shooting MPC (sb3_criticpi2.MPC, Nagabandi et al. 2018): K = 1000 uniform sequences of
 # horizon 50, one iteration, best sequence's first action; same model learning as Critic PI2.
 default: &default
+  # Any other Box env (learned reward and termination for the planners) uses this entry.
   policy: "MlpPolicy"
+  n_timesteps: 20000
   n_samples: 1000
   n_iterations: 1
   horizon: 50

@@ -1,7 +1,9 @@
 # PI2 baseline (sb3_criticpi2.PI2): open-loop sequences of horizon 50, Monte Carlo scoring, no critic,
 # no greedy keep-best; same K, M, sampling std and model learning as Critic PI2 (criticpi2.yml).
 default: &default
+  # Any other Box env (learned reward and termination for the planners) uses this entry.
   policy: "MlpPolicy"
+  n_timesteps: 20000
   horizon: 50
   use_critic: false
   greedy: false

@@ -225,7 +225,7 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"error: no hyperparams/{algo}.yml for algorithm {algo!r}; give --conf-dir")
         for env_id in args.envs:
             try:
-                check_config(algo, env_id, config)
+                check_config(algo, env_id, config, n_timesteps_given=args.n_timesteps > 0)
             except (ValueError, FileNotFoundError) as e:
                 raise SystemExit(f"error: {e}") from e
         configs[algo] = config

@@ -32,6 +32,7 @@ def _zoo_arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None)
     parser.add_argument("--num-threads", type=int, default=None)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
     parser.add_argument("--gym-packages", nargs="+", default=[])
     parser.add_argument("-h", "--help", action="store_true")
     return parser.parse_known_args(argv)[0]
@@ -67,7 +68,7 @@ def prepare_arguments(argv: list[str]) -> list[str]:
             argv += ["-conf", config]
     try:
         # Without a yaml file of ours the zoo falls back to its own; only the algorithm name is checked then.
-        check_config(args.algo, args.env, config or "", args.hyperparams)
+        check_config(args.algo, args.env, config or "", args.hyperparams, n_timesteps_given=args.n_timesteps > 0)
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"error: {e}") from e
     return argv

@@ -212,7 +212,9 @@ def check_hyperparams(algo: str, algo_class: type[BaseAlgorithm], hyperparams: d
         raise ValueError(f"{source}: missing key 'policy' (e.g. policy: 'MlpPolicy')")
 
 
-def check_config(algo: str, env_id: str, config: str, overrides: dict[str, Any] | None = None) -> None:
+def check_config(
+    algo: str, env_id: str, config: str, overrides: dict[str, Any] | None = None, n_timesteps_given: bool = False
+) -> None:
     """
     Check the hyperparameters a zoo run will use, before any env or model is built: the file parses,
     has an entry for the env (or ``default``), and every key is valid for the algorithm.
@@ -221,6 +223,7 @@ def check_config(algo: str, env_id: str, config: str, overrides: dict[str, Any] 
     :param env_id: gymnasium env id
     :param config: the yaml file
     :param overrides: ``-params`` given on the command line
+    :param n_timesteps_given: whether ``-n`` sets the budget (else the entry must)
     """
     from rl_zoo3.utils import ALGOS
 
@@ -234,5 +237,8 @@ def check_config(algo: str, env_id: str, config: str, overrides: dict[str, Any] 
     key = env_id if env_id in content else "default" if "default" in content else None
     if key is None:
         raise ValueError(f"{config}: no entry for env {env_id!r} (nor 'default'); entries: {sorted(content)}")
-    hyperparams = {**content[key], **(overrides or {})}
-    check_hyperparams(algo, ALGOS[algo], hyperparams, f"{config} [{key}]")
+    check_hyperparams(algo, ALGOS[algo], content[key], f"{config} [{key}]")
+    if overrides:
+        check_hyperparams(algo, ALGOS[algo], {**content[key], **overrides}, "-params")
+    if "n_timesteps" not in content[key] and not n_timesteps_given:
+        raise ValueError(f"{config} [{key}]: missing key 'n_timesteps' (the run's env steps), and no -n given")

@@ -1,26 +1,50 @@
 import inspect
 from pathlib import Path
 
+import pytest
 import yaml
 
 from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2.zoo import ALGORITHMS, check_config, register
 
-HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml"
-ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "env_wrapper", "frame_stack", "callback"}
-
-
-def test_every_key_is_an_argument_of_criticpi2():
-    config = yaml.safe_load(HYPERPARAMS.read_text())
-    assert {"InvertedPendulum-v5", "InvertedDoublePendulum-v5"} <= set(config)
-    arguments = set(inspect.signature(CriticPI2.__init__).parameters) - {"self"}
-    for env_id, params in config.items():
-        unknown = set(params) - arguments - ZOO_KEYS
-        assert not unknown, f"{HYPERPARAMS.name}[{env_id}]: not CriticPI2 arguments: {sorted(unknown)}"
+HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams"
+ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5")
+FILES = sorted(HYPERPARAMS.glob("*.yml"))
+ABLATED = {"criticpi2_nocritic": "use_critic", "criticpi2_nogreedy": "greedy", "criticpi2_noactor": "train_actor"}
 
 
-def test_yaml_defaults_equal_the_class_defaults():
-    config = yaml.safe_load(HYPERPARAMS.read_text())
+def test_there_is_a_file_for_every_algorithm():
+    assert {p.stem for p in FILES} == set(ALGORITHMS) | {"ddpg", "sac"}
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
+def test_every_file_parses_and_every_key_is_valid(path):
+    register()
+    for env_id in ENVS:
+        check_config(path.stem, env_id, str(path))  # raises on an unknown key or a missing entry
+
+
+def test_criticpi2_yaml_defaults_equal_the_class_defaults():
+    config = yaml.safe_load((HYPERPARAMS / "criticpi2.yml").read_text())
     signature = inspect.signature(CriticPI2.__init__).parameters
     for key, value in config["default"].items():
-        if key in signature and key not in ZOO_KEYS:
+        if key not in ("policy", "n_timesteps"):
             assert signature[key].default == value, key
+
+
+def effective_arguments(algo: str, env_id: str) -> dict:
+    """Constructor arguments a zoo run of ``algo`` on ``env_id`` ends up with."""
+    signature = inspect.signature(ALGORITHMS[algo].__init__).parameters
+    arguments = {k: p.default for k, p in signature.items() if p.default is not inspect.Parameter.empty}
+    entry = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text())[env_id]
+    arguments.update({k: v for k, v in entry.items() if k != "n_timesteps"})
+    return arguments
+
+
+@pytest.mark.parametrize("ablation", sorted(ABLATED))
+@pytest.mark.parametrize("env_id", ENVS)
+def test_each_ablation_is_criticpi2_with_one_switch_off(ablation, env_id):
+    reference, ablated = effective_arguments("criticpi2", env_id), effective_arguments(ablation, env_id)
+    key = ABLATED[ablation]
+    assert reference[key] is True and ablated[key] is False
+    assert {k: v for k, v in ablated.items() if k != key} == {k: v for k, v in reference.items() if k != key}

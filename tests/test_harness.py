@@ -1,0 +1,130 @@
+"""The rl-zoo3 harness: train / enjoy / benchmark / report as a user runs them."""
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sb3_criticpi2 import benchmark, enjoy, report, train
+from sb3_criticpi2.zoo import ALGORITHMS
+
+ENV = "InvertedPendulum-v5"
+ALGOS = [*sorted(ALGORITHMS), "ddpg", "sac"]
+HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams"
+# A few hundred steps with updates and two evaluations; the horizon-50 planners get a shorter horizon
+# so the test stays quick (their yaml settings are checked in test_hyperparams).
+SHORT = ["-n", "300", "--eval-freq", "150", "--eval-episodes", "2", "--n-eval-envs", "2", "--seed", "0"]
+PARAMS = ["learning_starts:100", "train_freq:100", "gradient_steps:5"]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("logs")
+    for algo in ALGOS:
+        extra = ["horizon:10"] if algo in ("pi2", "mpc") else []
+        train.main(["--algo", algo, "--env", ENV, "-f", str(folder), *SHORT, "-params", *PARAMS, *extra])
+    return folder
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_train_writes_the_zoo_layout(logs, algo):
+    run = logs / algo / f"{ENV}_1"
+    with np.load(run / "evaluations.npz") as data:
+        assert list(data["timesteps"]) == [150, 300]
+        assert data["results"].shape == (2, 2)
+    assert (run / f"{ENV}.zip").is_file()
+    assert list(run.glob("*.monitor.csv"))
+    config = yaml.load((run / ENV / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert dict(config)["learning_starts"] == 100
+    assert (run / ENV / "command.txt").is_file()
+
+
+def test_enjoy_runs_a_trained_agent(logs, capsys):
+    enjoy.main(["--algo", "criticpi2", "--env", ENV, "-f", str(logs), "--no-render", "-n", "60"])
+    assert "Loading" in capsys.readouterr().out
+
+
+def test_finished_runs_need_the_requested_steps(logs):
+    done = benchmark.finished_runs(logs)
+    assert {run.algo for run in done} == set(ALGOS)
+    record = done[benchmark.Run("criticpi2", ENV, 0)]
+    assert record.done_timesteps >= record.n_timesteps == 300
+    # A run whose model holds fewer steps than asked (e.g. stopped by Ctrl-C, which the zoo still saves) is not finished.
+    assert not benchmark.is_finished(record.__class__(**{**record.__dict__, "n_timesteps": 10_000}))
+
+
+def test_benchmark_skips_finished_runs(logs, capsys):
+    args = ["--algos", "criticpi2", "sac", "--envs", ENV, "--seeds", "0", "1", "-f", str(logs), "-n", "300", "--dry-run"]
+    benchmark.main(args)
+    out = capsys.readouterr().out
+    assert "skip   criticpi2 InvertedPendulum-v5 seed 0" in out and "skip   sac InvertedPendulum-v5 seed 0" in out
+    assert "2 runs to do" in out and "--seed 1" in out and "--seed 0 " not in out
+
+
+def test_benchmark_never_runs_one_algo_env_twice_at_once(tmp_path, monkeypatch):
+    running: set[tuple[str, str]] = set()
+    clashes, lock = [], threading.Lock()
+
+    def fake_call(command, **kwargs):
+        key = (command[command.index("--algo") + 1], command[command.index("--env") + 1])
+        with lock:
+            clashes.append(key in running)
+            running.add(key)
+        time.sleep(0.02)
+        with lock:
+            running.discard(key)
+        return 0
+
+    monkeypatch.setattr(benchmark.subprocess, "call", fake_call)
+    runs = [benchmark.Run(a, e, s) for a in ("criticpi2", "sac") for e in ("A-v0", "B-v0") for s in range(3)]
+    status = benchmark.run_matrix(runs, str(tmp_path), {"criticpi2": "c.yml", "sac": "s.yml"}, [], n_jobs=4)
+    assert len(status) == len(runs) and not any(clashes)
+
+
+def test_report_writes_figures_and_tables(logs, tmp_path):
+    out = tmp_path / "results"
+    report.main(["-f", str(logs), "-o", str(out), "--timing-env", ENV, "--timing-steps", "20", "--ablation-env", ENV])
+    for name in (f"learning_curves_{ENV}.png", f"ablations_{ENV}.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (out / "steps_to_threshold.md").read_text()
+    assert all(f"| {algo} |" in table for algo in ALGOS) and "not reached" in table
+    cost = (out / "planning_cost.md").read_text()
+    assert all(name in cost for name in ("Critic PI2", "PI2 (H=50)", "MPC", "DDPG", "SAC"))
+
+
+def test_report_on_an_empty_folder_says_so(tmp_path):
+    with pytest.raises(SystemExit, match="no finished runs"):
+        report.main(["-f", str(tmp_path), "-o", str(tmp_path / "out")])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--algo", "critcpi2", "--env", ENV], "Unknown algorithm 'critcpi2' (did you mean 'criticpi2'?)"),
+        (["--algo", "criticpi2", "--env", "InvertedPendulum-v9"], "Unknown env id 'InvertedPendulum-v9'"),
+        (["--algo", "criticpi2_nocritic", "--env", "Pendulum-v1"], "no entry for env 'Pendulum-v1'"),
+        (["--algo", "criticpi2", "--env", ENV, "-params", "n_sample:4"], "'n_sample' (did you mean 'n_samples'?)"),
+    ],
+)
+def test_train_config_errors_name_the_problem(args, message, tmp_path):
+    with pytest.raises(SystemExit, match=None) as info:
+        train.main([*args, "-f", str(tmp_path)])
+    assert message in str(info.value)
+    assert not any(tmp_path.iterdir()), "nothing may be written before the configuration is checked"
+
+
+def test_train_errors_name_the_yaml_file_and_key(tmp_path):
+    bad = tmp_path / "bad.yml"
+    bad.write_text(f"{ENV}:\n  policy: MlpPolicy\n  n_timesteps: 100\n  temprature: 0.1\n")
+    with pytest.raises(SystemExit) as info:
+        train.main(["--algo", "criticpi2", "--env", ENV, "-conf", str(bad), "-f", str(tmp_path / "logs")])
+    assert str(bad) in str(info.value) and "'temprature' (did you mean 'temperature'?)" in str(info.value)
+    bad.write_text(f"{ENV}:\n  policy: [MlpPolicy\n")
+    with pytest.raises(SystemExit, match="not valid yaml") as info:
+        train.main(["--algo", "criticpi2", "--env", ENV, "-conf", str(bad)])
+    assert str(bad) in str(info.value)
+    with pytest.raises(SystemExit, match="not found"):
+        train.main(["--algo", "criticpi2", "--env", ENV, "-conf", str(tmp_path / "missing.yml")])
