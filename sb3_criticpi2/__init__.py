@@ -1,6 +1,8 @@
 """Critic PI2 for Stable-Baselines3: model-based planning with path integrals and a learned critic."""
 
+from sb3_criticpi2.baselines import MPC, PI2
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
+from sb3_criticpi2.callbacks import RolloutCheckpointCallback
 from sb3_criticpi2.criticpi2 import CriticPI2
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy
@@ -11,11 +13,14 @@ MlpPolicy = CriticPI2Policy
 
 __all__ = [
     "KNOWN_TASKS",
+    "MPC",
+    "PI2",
     "CriticPI2",
     "CriticPI2Policy",
     "CriticPI2ReplayBuffer",
     "MlpPolicy",
     "PlannerConfig",
+    "RolloutCheckpointCallback",
     "__version__",
     "register_task",
 ]

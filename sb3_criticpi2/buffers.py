@@ -55,6 +55,28 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         # Filled by the algorithm just before ``add`` (``add`` keeps SB3's signature).
         self._pending_expert: np.ndarray | None = None
         self._pending_log_prob: np.ndarray | None = None
+        # Sequence sampling draws from numpy's global generator (seeded by the algorithm, as SB3's
+        # buffers do) until the buffer is pickled (``save_replay_buffer``): the pickle keeps that
+        # generator's state, and a loaded buffer draws from its own copy of it, so a run resumed from
+        # a checkpoint draws the same minibatches as one that never stopped. ``seed`` gives it its
+        # own generator at once.
+        self.rng: np.random.RandomState | None = None
+
+    def seed(self, seed: int | None) -> None:
+        """
+        Give :meth:`sample_sequences` its own generator.
+
+        :param seed: its seed (None: draw from numpy's global generator again)
+        """
+        self.rng = None if seed is None else np.random.RandomState(seed)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        if state["rng"] is None:
+            generator = np.random.RandomState()
+            generator.set_state(np.random.get_state())
+            state["rng"] = generator
+        return state
 
     def set_pending(self, expert_actions: np.ndarray, behaviour_log_probs: np.ndarray) -> None:
         """
@@ -107,8 +129,9 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         upper = self.size()
         if upper == 0:
             raise RuntimeError("Cannot sample from an empty replay buffer")
-        starts = np.random.randint(0, upper, size=batch_size)  # (batch,)
-        env_inds = np.random.randint(0, self.n_envs, size=batch_size)  # (batch,)
+        rng = np.random if self.rng is None else self.rng
+        starts = rng.randint(0, upper, size=batch_size)  # (batch,)
+        env_inds = rng.randint(0, self.n_envs, size=batch_size)  # (batch,)
         offsets = np.arange(n)  # (n,)
         inds = (starts[:, None] + offsets[None, :]) % self.buffer_size  # (batch, n)
         envs = env_inds[:, None]  # (batch, 1)

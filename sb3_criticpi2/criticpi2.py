@@ -4,15 +4,18 @@ import io
 import os
 import pathlib
 import time
+import zipfile
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from torch.nn import functional as F
@@ -136,6 +139,9 @@ class CriticPI2(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        if env is not None:
+            env = maybe_make_env(env, verbose)
+            check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
         super().__init__(
             policy,
             env,
@@ -255,22 +261,10 @@ class CriticPI2(OffPolicyAlgorithm):
                 "or use reward_model='learned'."
             )
 
-    def _check_spaces(self) -> None:
-        obs_space, act_space = self.observation_space, self.action_space
-        if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
-            raise ValueError(
-                f"CriticPI2 supports flat (1-D) Box observation spaces only, got {obs_space}. "
-                "Flatten Dict/Tuple observations and use a feature vector instead of images."
-            )
-        if not isinstance(act_space, spaces.Box) or len(act_space.shape) != 1:
-            raise ValueError(f"CriticPI2 supports 1-D Box action spaces only, got {act_space}")
-        if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
-            raise ValueError(f"CriticPI2 needs a bounded action space (finite low and high), got {act_space}")
-
     def _setup_model(self) -> None:
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
-        self._check_spaces()
+        check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
         self._setup_lr_schedule()
@@ -304,11 +298,14 @@ class CriticPI2(OffPolicyAlgorithm):
         if getattr(self, "planner_seed", None) is None:
             self.planner_seed = self.seed if self.seed is not None else int(np.random.randint(2**31 - 1))
         self.policy.seed(self.planner_seed)
+        # Saved with the model (a torch variable), so a resumed run continues the same noise stream.
+        self.planner_generator_state = self.policy.generator.get_state()
         self._convert_train_freq()
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """
-        Seed python, numpy, torch, the action space and the planner's own generator.
+        Seed python, numpy (and so the replay buffer's sequence sampler), torch, the action space and
+        the planner's own generator.
 
         :param seed: the seed
         """
@@ -528,6 +525,7 @@ class CriticPI2(OffPolicyAlgorithm):
         :param exclude: attributes to leave out, besides the default ones
         :param include: attributes to save although excluded by default
         """
+        self.planner_generator_state = self.policy.generator.get_state()
         if isinstance(path, io.BufferedIOBase):
             super().save(path, exclude, include)
             return
@@ -544,5 +542,109 @@ class CriticPI2(OffPolicyAlgorithm):
         finally:
             tmp.unlink(missing_ok=True)
 
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfCriticPI2],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfCriticPI2:
+        """
+        Load a saved model as SB3 does, after checking the file: a damaged or truncated zip, or one
+        saved by another algorithm, is a clear ``ValueError`` before anything is built.
+
+        :param path: the saved model (``.zip`` may be left out), or a file object
+        :param env: the environment to run it in; its spaces must equal the saved ones
+        :param device: device of the networks
+        :param custom_objects: objects replacing saved ones on load (see SB3)
+        :param print_system_info: print the system info of the saved model
+        :param force_reset: reset the env before the next ``learn`` (see SB3)
+        :param kwargs: attributes changed on load
+        :return: the model
+        """
+        if isinstance(path, io.BufferedIOBase):
+            path = io.BytesIO(path.read())
+        check_saved_model(path, cls.__name__, custom_objects)
+        if isinstance(path, io.BytesIO):
+            path.seek(0)
+        model = super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
+        model.policy.generator.set_state(model.planner_generator_state)
+        return model
+
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer"], []
+        return ["policy", "policy.optimizer"], ["planner_generator_state"]
+
+
+def check_spaces(obs_space: spaces.Space, act_space: spaces.Space) -> None:
+    """
+    :param obs_space: the env's observation space
+    :param act_space: the env's action space
+    :raises ValueError: naming the space given and what is supported
+    """
+    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+        raise ValueError(
+            f"CriticPI2 supports flat (1-D) Box observation spaces only, got {obs_space}. "
+            "Flatten Dict/Tuple observations and use a feature vector instead of images."
+        )
+    if not isinstance(act_space, spaces.Box) or len(act_space.shape) != 1:
+        raise ValueError(f"CriticPI2 supports 1-D Box action spaces only, got {act_space}")
+    if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+        raise ValueError(f"CriticPI2 needs a bounded action space (finite low and high), got {act_space}")
+
+
+def check_saved_model(
+    path: str | pathlib.Path | io.BytesIO, algo_name: str = "CriticPI2", custom_objects: dict[str, Any] | None = None
+) -> None:
+    """
+    Check that a file holds an intact model saved by :class:`CriticPI2` (or one of its variants).
+
+    :param path: the zip (``.zip`` may be left out) or an in-memory copy
+    :param algo_name: the class loading it, for the messages
+    :param custom_objects: objects that replace saved ones on load
+    :raises ValueError: naming the file and what is wrong with it
+    """
+    name = "<file object>" if isinstance(path, io.BytesIO) else str(path)
+    if not isinstance(path, io.BytesIO):
+        candidate = pathlib.Path(path)
+        if not candidate.exists() and candidate.suffix != ".zip" and candidate.with_suffix(".zip").exists():
+            candidate = candidate.with_suffix(".zip")
+        if not candidate.is_file():
+            raise FileNotFoundError(f"No saved model at {name}")
+        path, name = candidate, str(candidate)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+            members = set(archive.namelist())
+            text = archive.read("data").decode() if "data" in members else None
+    except (zipfile.BadZipFile, EOFError, OSError) as e:
+        raise ValueError(f"{name} is not a readable model zip (truncated or corrupted?): {e}") from e
+    if damaged is not None:
+        raise ValueError(f"{name} is corrupted: its member {damaged!r} fails the CRC check")
+    if text is None or "policy.pth" not in members:
+        raise ValueError(
+            f"{name} is not a complete Stable-Baselines3 model zip "
+            "(no 'data' or 'policy.pth' inside: truncated, or not a model)"
+        )
+    try:
+        data = json_to_data(text, custom_objects=custom_objects)
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{name}: the saved attributes cannot be read: {e}") from e
+    policy_class = data.get("policy_class")
+    if not (isinstance(policy_class, type) and issubclass(policy_class, CriticPI2Policy)) or "n_samples" not in data:
+        saved = getattr(policy_class, "__name__", repr(policy_class))
+        raise ValueError(
+            f"{name} was saved by another algorithm (its policy is {saved}), not by {algo_name}; "
+            "load it with that algorithm's class"
+        )

@@ -128,3 +128,11 @@ def test_train_errors_name_the_yaml_file_and_key(tmp_path):
     assert str(bad) in str(info.value)
     with pytest.raises(SystemExit, match="not found"):
         train.main(["--algo", "criticpi2", "--env", ENV, "-conf", str(tmp_path / "missing.yml")])
+
+
+def test_optimize_samples_our_hyperparameters(tmp_path):
+    search = ["-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots"]
+    train.main(["--algo", "criticpi2", "--env", ENV, "-f", str(tmp_path), "-n", "200", *search, "-params", *PARAMS])
+    (report_csv,) = (tmp_path / "criticpi2").glob("report_*.csv")
+    header = report_csv.read_text().splitlines()[0]
+    assert "params_n_samples" in header and "params_horizon" in header
