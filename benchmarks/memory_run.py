@@ -4,7 +4,7 @@ A long Critic PI2 run that watches for NaN and memory growth (one process, one t
 Trains on InvertedDoublePendulum-v5 for ``--steps`` env steps with a replay buffer of ``--buffer-size``
 transitions (smaller than the run, so it fills and wraps), checks every network and the buffer for
 non-finite values at every checkpoint, and records the resident memory (RSS) of the process. Growth
-after the buffer filled means a leak.
+after the buffer filled means a leak. Ends with a deterministic evaluation.
 
 Example::
 
@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import CriticPI2
 
@@ -38,7 +40,8 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=1000, help="env steps between checks")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--output", default=None)
+    parser.add_argument("--output", default=None, help="write the rows as JSON here")
+    parser.add_argument("--eval-episodes", type=int, default=5, help="deterministic episodes evaluated at the end")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
 
@@ -63,12 +66,16 @@ def main() -> None:
         print(row, flush=True)
         if not (finite and buffer_finite):
             raise SystemExit("non-finite values found")
+    eval_env = make_vec_env(args.env, n_envs=args.eval_episodes, seed=1000 + args.seed)
+    final_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
+    print(f"evaluation return after {model.num_timesteps} steps: {final_return:.1f}")
     after_full = [r["rss_mib"] for r in rows if r["buffer_full"]]
     growth = after_full[-1] - after_full[0] if len(after_full) > 1 else float("nan")
     print(f"peak RSS {rows[-1]['peak_rss_mib']} MiB; RSS growth after the buffer filled: {growth:+.1f} MiB")
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(json.dumps({"args": vars(args), "rows": rows, "growth_after_full_mib": growth}, indent=1))
+        summary = {"args": vars(args), "rows": rows, "growth_after_full_mib": growth, "final_return": final_return}
+        Path(args.output).write_text(json.dumps(summary, indent=1))
 
 
 if __name__ == "__main__":

@@ -11,15 +11,12 @@ only the planner differs (see :mod:`sb3_criticpi2.planner`, one core for all thr
   50, one iteration, the best sequence's first action.
 """
 
-from typing import Any, TypeVar
+from typing import Any
 
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_criticpi2.criticpi2 import CriticPI2
 from sb3_criticpi2.policies import CriticPI2Policy
-
-SelfPI2 = TypeVar("SelfPI2", bound="PI2")
-SelfMPC = TypeVar("SelfMPC", bound="MPC")
 
 
 class PI2(CriticPI2):
@@ -47,24 +44,6 @@ class PI2(CriticPI2):
         **kwargs: Any,
     ):
         super().__init__(policy, env, horizon=horizon, use_critic=use_critic, greedy=greedy, open_loop=open_loop, **kwargs)
-
-    def learn(
-        self: SelfPI2,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "PI2",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfPI2:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
 
 
 class MPC(CriticPI2):
@@ -109,22 +88,4 @@ class MPC(CriticPI2):
             open_loop=open_loop,
             sampling=sampling,
             **kwargs,
-        )
-
-    def learn(
-        self: SelfMPC,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "MPC",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfMPC:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
         )

@@ -498,15 +498,26 @@ class CriticPI2(OffPolicyAlgorithm):
         total_timesteps: int,
         callback: MaybeCallback = None,
         log_interval: int = 4,
-        tb_log_name: str = "CriticPI2",
+        tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfCriticPI2:
+        """
+        Train as every SB3 algorithm does.
+
+        :param total_timesteps: env steps to collect
+        :param callback: callback(s) called at every step
+        :param log_interval: episodes between logs
+        :param tb_log_name: name of the tensorboard run (default: the class name, e.g. ``CriticPI2``, ``PI2``)
+        :param reset_num_timesteps: restart the step count (False: continue, e.g. after ``load``)
+        :param progress_bar: show a progress bar
+        :return: the trained model
+        """
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
             log_interval=log_interval,
-            tb_log_name=tb_log_name,
+            tb_log_name=tb_log_name or type(self).__name__,
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )

@@ -56,6 +56,14 @@ ZOO_KEYS = frozenset(
 HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
 
 
+def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
+    """The model-learning and exploration knobs every planner shares."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
+    }
+
+
 def sample_criticpi2_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Optuna search space of Critic PI2 (and its ablations) for rl-zoo3's ``-optimize``.
@@ -67,14 +75,13 @@ def sample_criticpi2_params(trial: optuna.Trial, n_actions: int, n_envs: int, ad
     :return: constructor arguments
     """
     return {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        **_sample_shared(trial),
         "gradient_steps": trial.suggest_categorical("gradient_steps", [100, 250, 500]),
         "tau": trial.suggest_float("tau", 1e-3, 5e-2, log=True),
         "n_samples": trial.suggest_categorical("n_samples", [32, 64, 128, 256]),
         "horizon": trial.suggest_int("horizon", 1, 5),
         "temperature": trial.suggest_float("temperature", 0.02, 1.0, log=True),
         "init_std": trial.suggest_float("init_std", 0.1, 1.0),
-        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
     }
 
 
@@ -89,11 +96,10 @@ def sample_pi2_params(trial: optuna.Trial, n_actions: int, n_envs: int, addition
     :return: constructor arguments
     """
     return {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        **_sample_shared(trial),
         "n_samples": trial.suggest_categorical("n_samples", [64, 128, 256]),
         "temperature": trial.suggest_float("temperature", 0.02, 1.0, log=True),
         "init_std": trial.suggest_float("init_std", 0.1, 1.0),
-        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
     }
 
 
@@ -108,10 +114,9 @@ def sample_mpc_params(trial: optuna.Trial, n_actions: int, n_envs: int, addition
     :return: constructor arguments
     """
     return {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        **_sample_shared(trial),
         "n_samples": trial.suggest_categorical("n_samples", [250, 500, 1000]),
         "horizon": trial.suggest_categorical("horizon", [10, 25, 50]),
-        "exploration_noise": trial.suggest_float("exploration_noise", 0.0, 0.3),
     }
 
 

@@ -2,23 +2,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from fast_settings import FAST
 from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_criticpi2 import CriticPI2, CriticPI2Policy
-
-# Small settings so each test trains in seconds; the planner and every network still run.
-FAST = dict(
-    n_samples=16,
-    n_iterations=2,
-    horizon=2,
-    train_freq=50,
-    learning_starts=50,
-    gradient_steps=5,
-    batch_size=32,
-    vtrace_steps=3,
-    policy_kwargs=dict(net_arch=[32, 32]),
-)
+from sb3_criticpi2 import MPC, PI2, CriticPI2, CriticPI2Policy
 
 
 def make_model(env_id="InvertedPendulum-v5", seed=0, **kwargs):
@@ -220,3 +208,20 @@ def test_unseeded_model_keeps_its_planner_seed_through_save_load(tmp_path):
     model.save(tmp_path / "m")
     loaded = CriticPI2.load(tmp_path / "m")
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_baselines_are_planner_configurations_with_their_own_run_names(tmp_path):
+    pi2 = PI2("MlpPolicy", "InvertedPendulum-v5", seed=0, tensorboard_log=str(tmp_path), **{**FAST, "horizon": 5})
+    config = pi2.policy.planner_config
+    assert (config.open_loop, config.use_critic, config.greedy, config.sampling) == (True, False, False, "gaussian")
+    assert PI2("MlpPolicy", "InvertedPendulum-v5").horizon == 50
+    mpc = MPC("MlpPolicy", "InvertedPendulum-v5")
+    config = mpc.policy.planner_config
+    assert (config.n_samples, config.n_iterations, config.horizon, config.sampling) == (1000, 1, 50, "uniform")
+    critic = {k: v.clone() for k, v in pi2.policy.critic.state_dict().items()}
+    actor = {k: v.clone() for k, v in pi2.policy.actor.state_dict().items()}
+    pi2.learn(100)
+    # No critic is trained without bootstrapping; the model and the actor are.
+    assert all(th.equal(v, pi2.policy.critic.state_dict()[k]) for k, v in critic.items())
+    assert not all(th.equal(v, pi2.policy.actor.state_dict()[k]) for k, v in actor.items())
+    assert [p.name for p in tmp_path.iterdir()] == ["PI2_1"]

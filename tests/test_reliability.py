@@ -4,23 +4,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from fast_settings import FAST
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import CriticPI2, RolloutCheckpointCallback
-
-FAST = dict(
-    n_samples=16,
-    n_iterations=2,
-    horizon=2,
-    train_freq=50,
-    learning_starts=50,
-    gradient_steps=5,
-    batch_size=32,
-    vtrace_steps=3,
-    policy_kwargs=dict(net_arch=[32, 32]),
-)
 
 
 class SpaceEnv(gym.Env):
