@@ -218,10 +218,10 @@ def test_baselines_are_planner_configurations_with_their_own_run_names(tmp_path)
     mpc = MPC("MlpPolicy", "InvertedPendulum-v5")
     config = mpc.policy.planner_config
     assert (config.n_samples, config.n_iterations, config.horizon, config.sampling) == (1000, 1, 50, "uniform")
-    critic = {k: v.clone() for k, v in pi2.policy.critic.state_dict().items()}
-    actor = {k: v.clone() for k, v in pi2.policy.actor.state_dict().items()}
+    critic = [p.detach().clone() for p in pi2.policy.critic.parameters()]
+    actor = [p.detach().clone() for p in pi2.policy.actor.parameters()]
     pi2.learn(100)
     # No critic is trained without bootstrapping; the model and the actor are.
-    assert all(th.equal(v, pi2.policy.critic.state_dict()[k]) for k, v in critic.items())
-    assert not all(th.equal(v, pi2.policy.actor.state_dict()[k]) for k, v in actor.items())
+    assert all(th.equal(a, b) for a, b in zip(critic, pi2.policy.critic.parameters(), strict=True))
+    assert not all(th.equal(a, b) for a, b in zip(actor, pi2.policy.actor.parameters(), strict=True))
     assert [p.name for p in tmp_path.iterdir()] == ["PI2_1"]
