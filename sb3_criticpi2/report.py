@@ -102,14 +102,20 @@ def plot_curves(curves: dict, algos: tuple[str, ...], env_id: str, path: Path, t
     present = [a for a in algos if a in curves.get(env_id, {})]
     if not present:
         return False
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    spans = []
     for algo in present:
         steps, mean, std = mean_std(curves[env_id][algo])
         n = len(curves[env_id][algo])
-        (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=f"{LABELS.get(algo, algo)} ({n} seeds)")
+        label = f"{LABELS.get(algo, algo)} ({n} seed{'s' if n > 1 else ''})"
+        (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=label)
         ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.15)
+        spans.append(steps)
         if algo == "criticpi2":
-            ax.axhline(mean[-1], color=line.get_color(), linestyle="--", linewidth=1)
+            ax.axhline(mean[-1], color=line.get_color(), linestyle="--", linewidth=1, label="Critic PI2, final level")
+    all_steps = np.concatenate(spans)
+    if all_steps.max() > 20 * all_steps.min():
+        ax.set_xscale("log")  # budgets differ by more than an order of magnitude
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return (mean over episodes)")
     ax.set_title(title)
