@@ -19,10 +19,10 @@ E5="--eval-episodes 5 --n-eval-envs 5"
   $B --algos criticpi2_nocritic criticpi2_nogreedy criticpi2_noactor --envs $IDP --seeds 0 1 2 -n 5000 --eval-freq 500 $E5
   # Horizon-50 MPC with K = 1000 costs ~0.1 s per step on one thread (more when 3 envs are evaluated
   # at once): short budgets and 3 evaluation episodes.
-  $B --algos mpc --envs $IP $IDP --seeds 0 1 2 -n 1500 --eval-freq 500 --eval-episodes 3 --n-eval-envs 3
+  $B --algos mpc --envs $IP $IDP --seeds 0 1 2 -n 1000 --eval-freq 500 --eval-episodes 3 --n-eval-envs 3
 ) > "$LOGS.chain_b.out" 2>&1 &
 (
   $B --algos pi2 --envs $IP --seeds 0 1 2 -n 2000 --eval-freq 500 $E5
-  $B --algos pi2 --envs $IDP --seeds 0 1 2 -n 3000 --eval-freq 500 $E5
+  $B --algos pi2 --envs $IDP --seeds 0 1 2 -n 2000 --eval-freq 1000 --eval-episodes 3 --n-eval-envs 3
 ) > "$LOGS.chain_c.out" 2>&1 &
 wait
