@@ -130,7 +130,7 @@ def plot_curves(curves: dict, algos: tuple[str, ...], env_id: str, path: Path, t
 def threshold_table(curves: dict) -> tuple[str, dict]:
     """:return: the steps-to-threshold markdown table and its numbers."""
     lines = [
-        "| env | algorithm | seeds reaching | median steps | range | per seed |",
+        "| env (threshold) | algorithm | seeds reaching | median steps, seeds reaching | range | per seed |",
         "|---|---|---|---|---|---|",
     ]
     numbers: dict = {}
