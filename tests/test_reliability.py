@@ -7,6 +7,7 @@ import torch as th
 from fast_settings import FAST
 from gymnasium import spaces
 from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import CheckpointCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import CriticPI2, RolloutCheckpointCallback
@@ -197,27 +198,36 @@ def make_drift_model(seed):
     return CriticPI2("MlpPolicy", Drift(), seed=seed, reward_fn=drift_reward, termination_fn=drift_termination, **FAST)
 
 
-def test_interrupted_and_resumed_run_equals_the_uninterrupted_one(tmp_path):
-    """Exact equality: same parameters bit for bit, same evaluation (see RolloutCheckpointCallback)."""
+def resume(tmp_path, callback_class):
+    """Train 400 steps with checkpoints every 200; resume from the one at 200; return both models."""
     uninterrupted = make_drift_model(seed=5)
-    checkpoints = RolloutCheckpointCallback(200, str(tmp_path), save_replay_buffer=True)
-    uninterrupted.learn(400, callback=checkpoints)
-    assert (tmp_path / "rl_model_200_steps.zip").is_file()
-
+    uninterrupted.learn(400, callback=callback_class(200, str(tmp_path), save_replay_buffer=True))
     resumed = CriticPI2.load(tmp_path / "rl_model_200_steps.zip", env=Drift())
     resumed.load_replay_buffer(tmp_path / "rl_model_replay_buffer_200_steps.pkl")
-    assert resumed.num_timesteps == 200 and resumed.replay_buffer.size() == 200
-    resumed.learn(200, reset_num_timesteps=False)
+    resumed.learn(400 - resumed.num_timesteps, reset_num_timesteps=False)
+    return uninterrupted, resumed
 
+
+def same_parameters(a, b):
+    return all(th.equal(v, b.policy.state_dict()[k]) for k, v in a.policy.state_dict().items())
+
+
+def test_interrupted_and_resumed_run_equals_the_uninterrupted_one(tmp_path):
+    """Exact equality: same parameters bit for bit, same evaluation (see RolloutCheckpointCallback)."""
+    uninterrupted, resumed = resume(tmp_path, RolloutCheckpointCallback)
     assert resumed.num_timesteps == uninterrupted.num_timesteps == 400
     assert resumed._n_updates == uninterrupted._n_updates
-    a, b = uninterrupted.policy.state_dict(), resumed.policy.state_dict()
-    for key in a:
-        assert th.equal(a[key], b[key]), key
+    assert same_parameters(uninterrupted, resumed)
     np.testing.assert_array_equal(uninterrupted.replay_buffer.actions[:400], resumed.replay_buffer.actions[:400])
     ret_a = evaluate_policy(uninterrupted, Drift(), n_eval_episodes=2, deterministic=True)
     ret_b = evaluate_policy(resumed, Drift(), n_eval_episodes=2, deterministic=True)
     assert ret_a == ret_b
+
+
+def test_sb3_checkpoints_taken_inside_a_step_do_not_resume_exactly(tmp_path):
+    """Why RolloutCheckpointCallback exists: SB3's fires before the transition is stored and the update runs."""
+    uninterrupted, resumed = resume(tmp_path, CheckpointCallback)
+    assert not same_parameters(uninterrupted, resumed)
 
 
 def test_same_seed_same_run_other_seed_other_run():
