@@ -144,11 +144,7 @@ def threshold_table(curves: dict) -> tuple[str, dict]:
             hits = {seed: steps_to_threshold(s, r, threshold) for seed, (s, r) in sorted(per_seed.items())}
             budget = {seed: int(s[-1]) for seed, (s, _) in per_seed.items()}
             reached = [v for v in hits.values() if v is not None]
-            median = (
-                f"{np.median(reached):.0f}"
-                if len(reached) == len(hits)
-                else (f"{np.median(reached):.0f} of those reaching" if reached else "not reached")
-            )
+            median = f"{np.median(reached):.0f}" if reached else "not reached"
             span = f"{min(reached)}-{max(reached)}" if reached else "-"
             each = ", ".join(f"{seed}: {v if v is not None else f'not in {budget[seed]}'}" for seed, v in hits.items())
             lines.append(f"| {env_id} ({threshold:g}) | {algo} | {len(reached)}/{len(hits)} | {median} | {span} | {each} |")
