@@ -28,7 +28,7 @@ from pathlib import Path
 
 import yaml
 
-from sb3_criticpi2.zoo import check_config, default_config, load_hyperparams, register
+from sb3_criticpi2.zoo import check_config, default_config, hyperparams_entry, load_hyperparams, register
 
 
 @dataclass(frozen=True)
@@ -62,12 +62,11 @@ def _model_timesteps(model_path: Path) -> int | None:
         return None
 
 
-def find_runs(folder: str | Path, algo: str | None = None) -> list[RunRecord]:
+def find_runs(folder: str | Path) -> list[RunRecord]:
     """
     Every zoo run folder under ``folder`` (``<folder>/<algo>/<env>_<run>/<env>/args.yml``).
 
     :param folder: the log folder (``-f``)
-    :param algo: only this algorithm
     :return: the runs found, sorted by path
     """
     records = []
@@ -80,7 +79,7 @@ def find_runs(folder: str | Path, algo: str | None = None) -> list[RunRecord]:
                 config = yaml.load(f, Loader=yaml.UnsafeLoader)
         except (OSError, yaml.YAMLError):
             continue
-        if not isinstance(args, dict) or (algo is not None and args.get("algo") != algo):
+        if not isinstance(args, dict):
             continue
         env_id = str(args["env"])
         requested = int(args.get("n_timesteps", -1))
@@ -111,12 +110,6 @@ def finished_runs(folder: str | Path) -> dict[Run, RunRecord]:
         if is_finished(record):
             out[Run(record.algo, record.env, record.seed)] = record
     return out
-
-
-def requested_timesteps(config: str, env_id: str) -> int:
-    """:return: ``n_timesteps`` of the env's entry (or ``default``) in a zoo hyperparameter file."""
-    content = load_hyperparams(config)
-    return int(float(content.get(env_id, content.get("default", {})).get("n_timesteps", 0)))
 
 
 def train_command(run: Run, folder: str, config: str, extra: list[str]) -> list[str]:
@@ -219,6 +212,7 @@ def main(argv: list[str] | None = None) -> None:
 
     register()
     configs = {}
+    targets: dict[tuple[str, str], int] = {}  # env steps each (algo, env) is asked for
     for algo in args.algos:
         config = os.path.join(args.conf_dir, f"{algo}.yml") if args.conf_dir else default_config(algo)
         if config is None:
@@ -226,8 +220,10 @@ def main(argv: list[str] | None = None) -> None:
         for env_id in args.envs:
             try:
                 check_config(algo, env_id, config, n_timesteps_given=args.n_timesteps > 0)
+                _, entry = hyperparams_entry(load_hyperparams(config), env_id, config)
             except (ValueError, FileNotFoundError) as e:
                 raise SystemExit(f"error: {e}") from e
+            targets[algo, env_id] = args.n_timesteps if args.n_timesteps > 0 else int(float(entry["n_timesteps"]))
         configs[algo] = config
 
     extra = [
@@ -245,8 +241,7 @@ def main(argv: list[str] | None = None) -> None:
     todo = []
     for algo, env_id, seed in itertools.product(args.algos, args.envs, args.seeds):
         run = Run(algo, env_id, seed)
-        target = args.n_timesteps if args.n_timesteps > 0 else requested_timesteps(configs[algo], env_id)
-        if run in done and done[run].done_timesteps >= target:
+        if run in done and done[run].done_timesteps >= targets[algo, env_id]:
             print(f"skip   {algo} {env_id} seed {seed}: finished in {done[run].path}")
         else:
             todo.append(run)

@@ -58,17 +58,8 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         # Sequence sampling draws from numpy's global generator (seeded by the algorithm, as SB3's
         # buffers do) until the buffer is pickled (``save_replay_buffer``): the pickle keeps that
         # generator's state, and a loaded buffer draws from its own copy of it, so a run resumed from
-        # a checkpoint draws the same minibatches as one that never stopped. ``seed`` gives it its
-        # own generator at once.
+        # a checkpoint draws the same minibatches as one that never stopped.
         self.rng: np.random.RandomState | None = None
-
-    def seed(self, seed: int | None) -> None:
-        """
-        Give :meth:`sample_sequences` its own generator.
-
-        :param seed: its seed (None: draw from numpy's global generator again)
-        """
-        self.rng = None if seed is None else np.random.RandomState(seed)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

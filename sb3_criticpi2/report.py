@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_criticpi2.benchmark import RunRecord, finished_runs
+from sb3_criticpi2.benchmark import Run, RunRecord, finished_runs
 
 THRESHOLDS = {
     "InvertedPendulum-v4": 1000.0,
@@ -58,13 +58,13 @@ def load_curve(record: RunRecord) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(data["timesteps"]), np.asarray(data["results"]).mean(axis=1)
 
 
-def collect(folder: str | Path) -> dict[str, dict[str, dict[int, tuple[np.ndarray, np.ndarray]]]]:
+def collect(runs: dict[Run, RunRecord]) -> dict[str, dict[str, dict[int, tuple[np.ndarray, np.ndarray]]]]:
     """
-    :param folder: the log folder
+    :param runs: the finished runs of a log folder (see :func:`~sb3_criticpi2.benchmark.finished_runs`)
     :return: env -> algo -> seed -> (steps, returns) of every finished run with evaluations
     """
     curves: dict[str, dict[str, dict[int, tuple[np.ndarray, np.ndarray]]]] = defaultdict(lambda: defaultdict(dict))
-    for run, record in sorted(finished_runs(folder).items(), key=lambda kv: str(kv[1].path)):
+    for run, record in sorted(runs.items(), key=lambda kv: str(kv[1].path)):
         if (record.path / "evaluations.npz").is_file():
             curves[run.env][run.algo][run.seed] = load_curve(record)
     return curves
@@ -225,7 +225,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--ablation-env", default="InvertedDoublePendulum-v5")
     args = parser.parse_args(argv)
 
-    curves = collect(args.log_folder)
+    runs = finished_runs(args.log_folder)
+    curves = collect(runs)
     if not curves:
         raise SystemExit(f"error: no finished runs with evaluations.npz under {args.log_folder!r}")
     out = Path(args.output)
@@ -256,7 +257,7 @@ def main(argv: list[str] | None = None) -> None:
 
     if args.timing_steps > 0:
         records = {}
-        for run, record in sorted(finished_runs(args.log_folder).items(), key=lambda kv: kv[0].seed):
+        for run, record in sorted(runs.items(), key=lambda kv: kv[0].seed):
             if run.env == args.timing_env and run.algo in BASELINES:
                 records.setdefault(run.algo, record)
         records = {a: records[a] for a in BASELINES if a in records}

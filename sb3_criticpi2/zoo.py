@@ -193,6 +193,21 @@ def load_hyperparams(path: str) -> dict[str, Any]:
     return content
 
 
+def hyperparams_entry(content: dict[str, Any], env_id: str, source: str) -> tuple[str, dict[str, Any]]:
+    """
+    The entry a zoo run on ``env_id`` uses: the env's own, else ``default`` (as rl-zoo3 picks it).
+
+    :param content: a hyperparameter file's content (see :func:`load_hyperparams`)
+    :param env_id: gymnasium env id
+    :param source: the file, for the message
+    :return: the entry's key and its hyperparameters
+    """
+    key = env_id if env_id in content else "default" if "default" in content else None
+    if key is None:
+        raise ValueError(f"{source}: no entry for env {env_id!r} (nor 'default'); entries: {sorted(content)}")
+    return key, content[key]
+
+
 def check_hyperparams(algo: str, algo_class: type[BaseAlgorithm], hyperparams: dict[str, Any], source: str) -> None:
     """
     Fail on a key that is neither a constructor argument of the algorithm nor one rl-zoo3 consumes.
@@ -238,12 +253,9 @@ def check_config(
         raise ValueError(f"Unknown algorithm {algo!r}{hint}; choose from {sorted(ALGOS)}")
     if not config.endswith((".yml", ".yaml")):
         return  # python configs are the zoo's business
-    content = load_hyperparams(config)
-    key = env_id if env_id in content else "default" if "default" in content else None
-    if key is None:
-        raise ValueError(f"{config}: no entry for env {env_id!r} (nor 'default'); entries: {sorted(content)}")
-    check_hyperparams(algo, ALGOS[algo], content[key], f"{config} [{key}]")
+    key, entry = hyperparams_entry(load_hyperparams(config), env_id, config)
+    check_hyperparams(algo, ALGOS[algo], entry, f"{config} [{key}]")
     if overrides:
-        check_hyperparams(algo, ALGOS[algo], {**content[key], **overrides}, "-params")
-    if "n_timesteps" not in content[key] and not n_timesteps_given:
+        check_hyperparams(algo, ALGOS[algo], {**entry, **overrides}, "-params")
+    if "n_timesteps" not in entry and not n_timesteps_given:
         raise ValueError(f"{config} [{key}]: missing key 'n_timesteps' (the run's env steps), and no -n given")
