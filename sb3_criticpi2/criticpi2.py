@@ -24,7 +24,7 @@ from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
-from sb3_criticpi2.vtrace import vtrace_targets
+from sb3_criticpi2.vtrace import sequence_values, vtrace_targets
 
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
 
@@ -451,8 +451,7 @@ class CriticPI2(OffPolicyAlgorithm):
             if self.use_critic:
                 with th.no_grad():
                     flat_obs = obs.reshape(batch * n, -1)
-                    values = policy.critic_target.bounded(flat_obs).view(batch, n)
-                    next_values = policy.critic_target.bounded(next_obs.reshape(batch * n, -1)).view(batch, n)
+                    values, next_values = sequence_values(policy.critic_target.bounded, obs, next_obs, seq.mask)
                     if self.vtrace_target == "actor":
                         log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
                         log_rhos = log_pi - seq.behaviour_log_probs

@@ -82,10 +82,10 @@ def pi2_weights(costs: th.Tensor, temperature: float) -> th.Tensor:
     :param temperature: lambda
     :return: weights summing to one over K, shape (..., K)
     """
-    c_min = costs.min(dim=-1, keepdim=True).values
-    c_range = costs.max(dim=-1, keepdim=True).values - c_min
-    normalised = (costs - c_min) / th.where(c_range > 0, c_range, th.ones_like(c_range))
-    return th.softmax(-normalised / temperature, dim=-1)
+    c_min, c_max = th.aminmax(costs, dim=-1, keepdim=True)  # (..., 1) each
+    # A range of zero (all costs equal) becomes the smallest normal float: S = 0, uniform weights.
+    c_range = (c_max - c_min).clamp_min_(th.finfo(costs.dtype).tiny)
+    return th.softmax((costs - c_min).div_(c_range).mul_(-1.0 / temperature), dim=-1)
 
 
 def imagine_returns(
@@ -103,6 +103,8 @@ def imagine_returns(
 
     ``R = sum_{j<H} gamma^j r_j + gamma^H V(s_H)``; after a predicted termination later rewards and
     the bootstrap are masked to zero. Steps past the candidates' length take the actor's action.
+    The model is rolled out first; rewards and terminations of all ``H`` steps are then one call of
+    ``outcome_fn`` on the stacked transitions (the per-call overhead dominates on a CPU).
 
     :param obs: (B, obs_dim)
     :param candidates: (B, K, P, act_dim) with P <= horizon
@@ -115,21 +117,29 @@ def imagine_returns(
     :return: returns R, shape (B, K)
     """
     batch, n_samples, n_planned, act_dim = candidates.shape
-    state = obs.unsqueeze(1).expand(batch, n_samples, obs.shape[-1]).reshape(batch * n_samples, -1)  # (B*K, obs)
-    flat = candidates.reshape(batch * n_samples, n_planned, act_dim)  # (B*K, P, A)
-    returns = th.zeros(batch * n_samples, dtype=obs.dtype, device=obs.device)  # (B*K,)
-    alive = th.ones_like(returns)  # (B*K,)
-    discount = 1.0
+    n = batch * n_samples
+    state = obs.unsqueeze(1).expand(batch, n_samples, obs.shape[-1]).reshape(n, -1)  # (N, obs), N = B*K
+    flat = candidates.reshape(n, n_planned, act_dim)  # (N, P, A)
+    states, actions = [state], []
     for j in range(horizon):
-        action = flat[:, j] if j < n_planned else actor(state)  # (B*K, A)
-        next_state = dynamics(state, action)  # (B*K, obs)
-        reward, terminated = outcome_fn(state, action, next_state)  # (B*K,), (B*K,)
-        returns.addcmul_(alive, reward, value=discount)
-        alive.masked_fill_(terminated, 0.0)
-        state = next_state
-        discount *= gamma
+        action = flat[:, j] if j < n_planned else actor(state)  # (N, A)
+        state = dynamics(state, action)  # (N, obs)
+        states.append(state)
+        actions.append(action)
+    trajectory = th.stack(states)  # (H+1, N, obs)
+    obs_dim = trajectory.shape[-1]
+    reward, terminated = outcome_fn(
+        trajectory[:-1].reshape(horizon * n, obs_dim),
+        th.cat(actions),  # (H*N, A)
+        trajectory[1:].reshape(horizon * n, obs_dim),
+    )  # (H*N,), (H*N,)
+    # alive[j] = no termination before step j: rewards up to and including the terminating step count.
+    survives = (~terminated).to(obs.dtype).view(horizon, n)  # (H, N)
+    alive = th.cat([survives.new_ones(1, n), survives]).cumprod_(dim=0)  # (H+1, N)
+    discounts = th.tensor([gamma**j for j in range(horizon)], dtype=obs.dtype, device=obs.device)  # (H,)
+    returns = discounts @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
     if value_fn is not None:
-        returns.addcmul_(alive, value_fn(state), value=discount)
+        returns.addcmul_(alive[horizon], value_fn(state), value=gamma**horizon)
     return returns.view(batch, n_samples)
 
 
@@ -178,7 +188,8 @@ def plan(
 
     best_score = th.full((batch,), -th.inf, dtype=obs.dtype, device=obs.device)  # (B,)
     best_action = mean[:, 0].clone()  # (B, A)
-    best_is_mean = th.ones(batch, dtype=th.bool, device=obs.device)  # (B,)
+    # Uniform sampling has no mean candidate: every pick counts as a switch.
+    best_is_mean = th.full((batch,), config.sampling != "uniform", dtype=th.bool, device=obs.device)  # (B,)
     rows = th.arange(batch, device=obs.device)
     std = config.init_std
     shape = (config.n_iterations, batch, n_samples, n_planned, act_dim)
@@ -194,30 +205,34 @@ def plan(
             candidates = (mean.unsqueeze(1) + std * noise[m]).clamp(-1.0, 1.0)  # (B, K, P, A)
             candidates[:, 0] = mean  # eq. 5: the current mean is always a candidate
         returns = imagine_returns(obs, candidates, actor, dynamics, outcome_fn, value, config.horizon, gamma)  # (B, K)
-        # A model that diverged must not poison the update: non-finite scores get the lowest finite
-        # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
-        finite = th.isfinite(returns)  # (B, K)
-        floor = th.where(finite, returns, th.full_like(returns, th.inf)).min(dim=1, keepdim=True).values
-        floor = th.where(th.isfinite(floor), floor, th.zeros_like(floor))
-        returns = th.where(finite, returns, floor.expand_as(returns))
-        keep = finite | ~finite.any(dim=1, keepdim=True)  # (B, K)
-        rank_score = th.where(keep, returns, th.full_like(returns, -th.inf))
+        keep = None
+        if not bool(th.isfinite(returns).all()):
+            # A model that diverged must not poison the update: non-finite scores get the lowest finite
+            # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
+            finite = th.isfinite(returns)  # (B, K)
+            floor = th.where(finite, returns, th.full_like(returns, th.inf)).min(dim=1, keepdim=True).values
+            floor = th.where(th.isfinite(floor), floor, th.zeros_like(floor))
+            returns = th.where(finite, returns, floor.expand_as(returns))
+            keep = finite | ~finite.any(dim=1, keepdim=True)  # (B, K)
+        rank_score = returns if keep is None else th.where(keep, returns, th.full_like(returns, -th.inf))
 
-        # Greedy keep-best over all iterations.
-        it_score, it_idx = rank_score.max(dim=1)  # (B,), (B,)
-        better = it_score > best_score
-        best_score = th.where(better, it_score, best_score)
-        best_action = th.where(better.unsqueeze(1), candidates[rows, it_idx, 0], best_action)
-        is_mean = (it_idx == 0) & (config.sampling != "uniform")
-        best_is_mean = th.where(better, is_mean, best_is_mean)
+        if config.greedy:  # keep the best candidate over all iterations
+            it_score, it_idx = rank_score.max(dim=1)  # (B,), (B,)
+            better = it_score > best_score  # (B,)
+            best_score = th.where(better, it_score, best_score)
+            best_action = th.where(better.unsqueeze(1), candidates[rows, it_idx, 0], best_action)
+            if config.sampling != "uniform":
+                best_is_mean = th.where(better, it_idx == 0, best_is_mean)
 
         # Path-integral update of the mean (eqs. 6-9), cost C = -R.
-        weights = pi2_weights(-returns, config.temperature) * keep  # (B, K)
-        weights = weights / weights.sum(dim=1, keepdim=True)
-        mean = th.einsum("bk,bkpa->bpa", weights, candidates)  # (B, P, A)
-        weighted_score = (weights * returns).sum(dim=1)  # (B,)
+        weights = pi2_weights(-returns, config.temperature)  # (B, K)
+        if keep is not None:
+            weights = weights * keep
+            weights = weights / weights.sum(dim=1, keepdim=True)
+        mean = (weights.view(batch, n_samples, 1, 1) * candidates).sum(dim=1)  # (B, P, A)
         std *= config.std_decay
 
     if config.greedy:
         return PlanResult(best_action, best_score, (~best_is_mean).to(obs.dtype))
+    weighted_score = (weights * returns).sum(dim=1)  # (B,) the last iteration's
     return PlanResult(mean[:, 0], weighted_score, th.zeros(batch, dtype=obs.dtype, device=obs.device))

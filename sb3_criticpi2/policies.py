@@ -324,6 +324,8 @@ class CriticPI2Policy(BasePolicy):
         self._eval_generator = th.Generator()
         self.planner_seed = planner_seed
         self.seed(planner_seed)
+        self._planning_tensors: list[th.Tensor] | None = None
+        self._planning_cache: tuple[tuple, PlanningNetworks] | None = None
         self._build(lr_schedule)
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -350,7 +352,11 @@ class CriticPI2Policy(BasePolicy):
         self.register_buffer("action_high", high, persistent=False)
         # One optimizer over every trainable module: their losses touch disjoint parameters.
         params = [p for name, p in self.named_parameters() if not name.startswith("critic_target.")]
-        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **self.optimizer_kwargs)
+        kwargs = dict(self.optimizer_kwargs)
+        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(kwargs):
+            # The fused kernel updates every parameter in one call: half the time of the default on a CPU.
+            kwargs["fused"] = True
+        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -403,7 +409,26 @@ class CriticPI2Policy(BasePolicy):
             return self.reward_model.reward(obs, action, next_obs), self.reward_model.terminated(next_obs)
         assert self.known_task is not None
         reward, terminated = self.known_task.outcome(obs, self.unscale_action_tensor(action), next_obs)
-        return reward.to(obs.dtype), terminated.bool()
+        # Conversions only where needed: even a no-op ``.to`` costs a dispatch in the planner's loop.
+        return reward if reward.dtype == obs.dtype else reward.to(obs.dtype), (
+            terminated if terminated.dtype == th.bool else terminated.bool()
+        )
+
+    def planning_networks(self) -> PlanningNetworks:
+        """
+        The folded inference copies of dynamics, actor and critic, rebuilt only when a weight or a
+        normaliser statistic changed since the last call (every in-place change of a tensor bumps
+        its version counter: optimiser steps, ``load_state_dict``, normaliser updates).
+
+        :return: networks matching the current weights
+        """
+        if self._planning_tensors is None:
+            modules = (self.dynamics, self.actor, self.critic)
+            self._planning_tensors = [t for m in modules for t in (*m.parameters(), *m.buffers())]
+        versions = tuple((t.data_ptr(), t._version) for t in self._planning_tensors)
+        if self._planning_cache is None or self._planning_cache[0] != versions:
+            self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic))
+        return self._planning_cache[1]
 
     def plan(self, obs: th.Tensor, deterministic: bool = False) -> PlanResult:
         """
@@ -420,7 +445,7 @@ class CriticPI2Policy(BasePolicy):
         else:
             generator = self.generator
         with th.inference_mode():
-            nets = PlanningNetworks(self.dynamics, self.actor, self.critic)
+            nets = self.planning_networks()
             return plan(
                 obs.float(),
                 nets.actor,

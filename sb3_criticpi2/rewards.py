@@ -77,49 +77,63 @@ def inverted_double_pendulum_termination(next_obs: th.Tensor) -> th.Tensor:
     return ~(y_tip > 1.0)
 
 
-# The tip as a linear map of observation features (sin/cos of t1 + t2 by the addition theorems):
-# features (x, s1, c1, s1 c2, c1 s2, c1 c2, s1 s2, w1, w2) -> (x_tip, y_tip - 2, w1, w2).
+# The tip as an affine map of observation features (sin/cos of t1 + t2 by the addition theorems):
+# (x, s1, s2, c1, c2, w0, w1, w2) and (s1 c2, c1 s2, c1 c2, s1 s2) -> (x_tip, y_tip - 2, w1, w2).
 _PRODUCT_LEFT = th.tensor([1, 3, 3, 1])  # s1, c1, c1, s1
 _PRODUCT_RIGHT = th.tensor([4, 2, 4, 2])  # c2, s2, c2, s2
-_TIP_MAP = th.tensor(
+_TIP_FROM_OBS = th.tensor(
     [
         # x_tip y-2  w1   w2
         [1.0, 0.0, 0.0, 0.0],  # x
         [0.6, 0.0, 0.0, 0.0],  # s1
+        [0.0, 0.0, 0.0, 0.0],  # s2
         [0.0, 0.6, 0.0, 0.0],  # c1
+        [0.0, 0.0, 0.0, 0.0],  # c2
+        [0.0, 0.0, 0.0, 0.0],  # w0 (cart velocity)
+        [0.0, 0.0, 1.0, 0.0],  # w1 (qvel[1], clipped to +-10)
+        [0.0, 0.0, 0.0, 1.0],  # w2 (qvel[2])
+    ]
+)
+_TIP_FROM_PRODUCTS = th.tensor(
+    [
         [0.6, 0.0, 0.0, 0.0],  # s1 c2
         [0.6, 0.0, 0.0, 0.0],  # c1 s2
         [0.0, 0.6, 0.0, 0.0],  # c1 c2
         [0.0, -0.6, 0.0, 0.0],  # s1 s2
-        [0.0, 0.0, 1.0, 0.0],  # w1 (qvel[1], observation dim 6, clipped to +-10)
-        [0.0, 0.0, 0.0, 1.0],  # w2 (qvel[2], observation dim 7)
     ]
 )
 _TIP_OFFSET = th.tensor([0.0, -2.0, 0.0, 0.0])
 # Penalty weights of x_tip^2, (y_tip - 2)^2, w1^2, w2^2.
 _PENALTY_WEIGHTS = th.tensor([0.01, 1.0, 1e-3, 5e-3])
+_CONSTANTS: dict[th.dtype, tuple[th.Tensor, ...]] = {
+    th.float32: (_TIP_OFFSET, _TIP_FROM_OBS, _TIP_FROM_PRODUCTS, _PENALTY_WEIGHTS)
+}
 
 
 def inverted_double_pendulum_v5_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """InvertedDoublePendulum-v5 reward and termination from one batched tip computation."""
-    penalty, y_tip = _double_pendulum_penalty(next_obs)
-    terminated = ~(y_tip > 1.0)
-    return th.where(terminated, -penalty, 10.0 - penalty), terminated
+    penalty, alive = _double_pendulum_penalty(next_obs)
+    return alive * 10.0 - penalty, ~alive
 
 
 def _double_pendulum_penalty(next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-    """:return: ``0.01 x_tip^2 + (y_tip - 2)^2 + 1e-3 w1^2 + 5e-3 w2^2`` and ``y_tip``, each (N,)."""
+    """
+    :return: ``0.01 x_tip^2 + (y_tip - 2)^2 + 1e-3 w1^2 + 5e-3 w2^2``, (N,), and whether the tip is
+        above ``y = 1`` (False for a non-finite state), (N,) bool
+    """
     dtype = next_obs.dtype
+    if dtype not in _CONSTANTS:
+        _CONSTANTS[dtype] = tuple(c.to(dtype) for c in _CONSTANTS[th.float32])
+    offset, from_obs, from_products, weights = _CONSTANTS[dtype]
     products = next_obs[:, _PRODUCT_LEFT] * next_obs[:, _PRODUCT_RIGHT]  # (N, 4)
-    features = th.cat([next_obs[:, 0:2], next_obs[:, 3:4], products, next_obs[:, 6:8]], dim=1)  # (N, 9)
-    terms = th.addmm(_TIP_OFFSET.to(dtype), features, _TIP_MAP.to(dtype))  # (N, 4)
-    return terms.square() @ _PENALTY_WEIGHTS.to(dtype), terms[:, 1] + 2.0
+    terms = th.addmm(th.addmm(offset, next_obs[:, :8], from_obs), products, from_products)  # (N, 4)
+    return terms.square() @ weights, terms[:, 1] > -1.0
 
 
 def inverted_double_pendulum_v4_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """InvertedDoublePendulum-v4 reward and termination, sharing the tip computation."""
-    penalty, y_tip = _double_pendulum_penalty(next_obs)
-    return 10.0 - penalty, ~(y_tip > 1.0)
+    penalty, alive = _double_pendulum_penalty(next_obs)
+    return 10.0 - penalty, ~alive
 
 
 def inverted_double_pendulum_v5_reward(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:

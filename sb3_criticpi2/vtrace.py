@@ -1,5 +1,7 @@
 """V-trace value targets (paper eq. 15, in the form of Espeholt et al. 2018, IMPALA)."""
 
+from collections.abc import Callable
+
 import torch as th
 
 
@@ -51,3 +53,32 @@ def vtrace_targets(
         ones = th.ones_like(cs[:, :1])
         trace = th.cumprod(th.cat([ones, cs[:, :-1]], dim=1), dim=1)  # (batch, n)
         return values[:, 0] + (discounts * trace * deltas).sum(dim=1)
+
+
+def sequence_values(
+    value_fn: Callable[[th.Tensor], th.Tensor], observations: th.Tensor, next_observations: th.Tensor, mask: th.Tensor
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    ``V(x_t)`` and ``V(x_{t+1})`` of replay sequences in one call on ``n + 1`` states per sequence.
+
+    Inside a sequence the next observation of step ``t`` is the observation of step ``t + 1``;
+    only the last step of each sequence (``mask`` 1, then 0 or the end) needs its own next
+    observation: the terminal observation of a truncation, or the newest stored transition. Steps
+    after the last carry the value 0 (V-trace masks them). This evaluates ``n + 1`` instead of
+    ``2 n`` states per sequence.
+
+    :param value_fn: states ``(N, obs_dim)`` -> values ``(N,)``
+    :param observations: ``x_t``, shape (batch, n, obs_dim)
+    :param next_observations: each transition's next observation, shape (batch, n, obs_dim)
+    :param mask: 1 for steps of the sequence, a prefix of ones per row, shape (batch, n)
+    :return: values and next values, each (batch, n)
+    """
+    batch, n, obs_dim = observations.shape
+    rows = th.arange(batch, device=observations.device)
+    last = mask.sum(dim=1).long() - 1  # (batch,) index of each sequence's last step
+    states = th.cat([observations.reshape(batch * n, obs_dim), next_observations[rows, last]])  # (batch*(n+1), obs)
+    out = value_fn(states)
+    values = out[: batch * n].view(batch, n)  # (batch, n)
+    next_values = th.cat([values[:, 1:], values.new_zeros(batch, 1)], dim=1)  # (batch, n) V(x_{t+1}) inside
+    next_values[rows, last] = out[batch * n :]  # the last step's own next observation
+    return values, next_values

@@ -29,3 +29,35 @@ def test_folded_networks_compute_the_modules(act_dim, net_arch, activation):
         # The bounds bind: imagined states and values stay in the box.
         assert nets.dynamics(obs * 10, action).abs().max() <= 4.0
         assert nets.value(obs * 10).abs().max() <= 0.05
+
+
+def test_folded_networks_follow_every_change_of_the_weights():
+    obs_space = spaces.Box(-10, 10, (5,))
+    act_space = spaces.Box(-2, 2, (1,))
+    policy = CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=[16, 16])
+    other = CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=[16, 16])
+    obs = th.randn(8, 5, generator=th.Generator().manual_seed(1))
+    first = policy.planning_networks()
+    assert policy.planning_networks() is first  # no change: reused
+
+    def actor_out():
+        with th.inference_mode():
+            return policy.planning_networks().actor(obs)
+
+    # load_state_dict (what SB3's load and set_parameters do) copies in place.
+    policy.load_state_dict(other.state_dict())
+    with th.inference_mode():
+        th.testing.assert_close(actor_out(), other.actor(obs))
+    # An optimiser step.
+    before = actor_out()
+    policy.optimizer.zero_grad()
+    policy.actor(obs).sum().backward()
+    policy.optimizer.step()
+    with th.inference_mode():
+        th.testing.assert_close(actor_out(), policy.actor(obs))
+    assert not th.allclose(actor_out(), before)
+    # A normaliser statistic.
+    policy.obs_normalizer.update(th.randn(100, 5) * 4)
+    with th.inference_mode():
+        th.testing.assert_close(actor_out(), policy.actor(obs))
+        th.testing.assert_close(policy.planning_networks().value(obs), policy.critic.bounded(obs))

@@ -105,3 +105,36 @@ def test_zero_ratios_keep_the_value():
     log_rhos = np.full_like(values, -50.0)
     got = vtrace_targets(*as_t(values, next_values, rewards, terms, log_rhos, mask), gamma=0.99)
     np.testing.assert_allclose(got.numpy(), values[:, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("buffer_size,steps,n_envs", [(200, 120, 1), (40, 130, 2)])
+def test_sequence_values_equal_values_of_each_state(buffer_size, steps, n_envs):
+    """One call on n + 1 states per sequence gives V(x_t) and V(x_{t+1}) of every step in the sequence."""
+    from gymnasium import spaces
+
+    from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
+    from sb3_criticpi2.vtrace import sequence_values
+
+    obs_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    buf = CriticPI2ReplayBuffer(buffer_size * n_envs, obs_space, spaces.Box(-1, 1, (1,)), device="cpu", n_envs=n_envs)
+    ends = {7: "done", 15: "timeout", 16: "done", 40: "timeout", 41: "timeout", 77: "done", 100: "timeout"}
+    for t in range(steps):
+        obs = np.array([[t, e] for e in range(n_envs)], dtype=np.float32)
+        end = [ends.get(t + 3 * e) for e in range(n_envs)]
+        # Inside an episode the next observation is the next stored one; at an end it is the terminal one.
+        next_obs = np.array([[1000 + t if end[e] else t + 1, e] for e in range(n_envs)], dtype=np.float32)
+        infos = [{"TimeLimit.truncated": end[e] == "timeout"} for e in range(n_envs)]
+        buf.set_pending(np.zeros((n_envs, 1)), np.zeros(n_envs))
+        buf.add(obs, next_obs, np.zeros((n_envs, 1)), np.zeros(n_envs), np.array([e is not None for e in end]), infos)
+    np.random.seed(0)
+    seq = buf.sample_sequences(1000, 5)
+    weights = th.tensor([0.3, -1.7])
+
+    def value_fn(x):
+        return th.sin(x @ weights)
+
+    values, next_values = sequence_values(value_fn, seq.observations, seq.next_observations, seq.mask)
+    inside = seq.mask.bool()
+    assert inside[:, 0].all() and (~inside).any() and inside.all(dim=1).any()
+    th.testing.assert_close(values[inside], value_fn(seq.observations[inside]))
+    th.testing.assert_close(next_values[inside], value_fn(seq.next_observations[inside]))

@@ -1,0 +1,87 @@
+"""
+Training throughput: env steps per second of a full ``learn()`` on InvertedDoublePendulum-v5, Critic PI2
+beside SAC, in one process with ``torch.set_num_threads(1)``.
+
+Critic PI2 runs with its yaml entry (``hyperparams/criticpi2.yml``), SAC with SB3's defaults. The two
+alternate in chunks of ``--chunk`` steps, so machine noise hits both alike; the table gives the
+throughput of each over the whole run and the median over chunks after learning starts.
+
+Example::
+
+    python benchmarks/training_throughput.py --steps 5000 --output benchmarks/results/training_throughput.json
+
+Profile one of them with py-spy (``--only`` runs a single algorithm)::
+
+    py-spy record -o profile.txt -f raw -- python benchmarks/training_throughput.py --only criticpi2
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+
+from sample_efficiency import load_hyperparams  # same folder: the env's yaml entry, as there
+
+from sb3_criticpi2 import CriticPI2
+
+
+def make_models(env_id: str, seed: int, only: str | None) -> dict:
+    models = {}
+    if only in (None, "criticpi2"):
+        params = load_hyperparams(env_id, {})
+        models["criticpi2"] = CriticPI2("MlpPolicy", gym.make(env_id), seed=seed, **params)
+    if only in (None, "sac"):
+        models["sac"] = SAC("MlpPolicy", gym.make(env_id), seed=seed)
+    return models
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="InvertedDoublePendulum-v5")
+    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--chunk", type=int, default=500, help="env steps per alternation")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 on a shared CPU)")
+    parser.add_argument("--only", choices=["criticpi2", "sac"], default=None)
+    parser.add_argument("--output", default=None, help="write the table as JSON here")
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    models = make_models(args.env, args.seed, args.only)
+    chunks: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(0, args.steps, args.chunk):
+        for name, model in models.items():
+            start = time.perf_counter()
+            model.learn(args.chunk, reset_num_timesteps=False)
+            chunks[name].append(time.perf_counter() - start)
+    rows = {}
+    for name, times in chunks.items():
+        t = np.array(times)
+        learning_starts = models[name].learning_starts
+        later = t[np.arange(len(t)) * args.chunk >= learning_starts]
+        rows[name] = dict(
+            steps=args.steps,
+            wall_s=float(t.sum()),
+            steps_per_s=float(args.steps / t.sum()),
+            median_steps_per_s_after_learning_starts=float(args.chunk / np.median(later)) if len(later) else None,
+            ms_per_step=float(1000.0 * t.sum() / args.steps),
+        )
+    print(f"{args.env}, {args.steps} env steps, torch threads {args.threads}")
+    print("| algorithm | wall s | env steps/s | ms/step | median steps/s after learning starts |\n|---|---|---|---|---|")
+    for name, r in rows.items():
+        median = r["median_steps_per_s_after_learning_starts"]
+        print(f"| {name} | {r['wall_s']:.1f} | {r['steps_per_s']:.1f} | {r['ms_per_step']:.2f} | {median:.1f} |")
+    if len(rows) == 2:
+        print(f"Critic PI2 / SAC throughput: {rows['criticpi2']['steps_per_s'] / rows['sac']['steps_per_s']:.2f}")
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.output, "w") as f:
+            json.dump({"env": args.env, "threads": args.threads, "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
