@@ -23,9 +23,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3 import SAC
-
 from sample_efficiency import load_hyperparams  # same folder: the env's yaml entry, as there
+from stable_baselines3 import SAC
 
 from sb3_criticpi2 import CriticPI2
 
