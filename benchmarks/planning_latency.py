@@ -1,11 +1,12 @@
 """
 Planning cost per env step of ``predict`` on InvertedDoublePendulum-v5, one process, one torch thread.
 
-Times Critic PI2 at its defaults, its actor-only path, PI2 with horizon 50 (same K and M, open-loop
-sequences, Monte Carlo scoring), random-shooting MPC with horizon 50 and K = 1000, and SB3's DDPG,
-all on the same observations, interleaved round by round so machine noise hits each alike; then
-Critic PI2 with 1, 4 and 16 envs in one batched call. Networks are untrained: the cost of a step does
-not depend on the weights.
+Times ``model.predict`` of Critic PI2 at its defaults, its actor-only path (``plan_in_predict=False``),
+PI2 with horizon 50 (the same K and M, open-loop sequences, Monte Carlo scoring), random-shooting MPC
+with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and interleaved call by
+call so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in one batched call (ms
+per env step). Networks are untrained: the cost of a step does not depend on the weights. The table
+also gives each planner's multiply-accumulates per env step (the FLOP floor).
 
 Example::
 
@@ -13,7 +14,6 @@ Example::
 """
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -22,8 +22,12 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3 import DDPG
+from torch import nn
 
-from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2 import MPC, PI2, CriticPI2
+from sb3_criticpi2.planner import PlannerConfig
+
+PAPER_RATIOS = {"pi2_h50": 78.0, "mpc_h50_k1000": 88.0}  # paper Table 3: PI2 1.09 s, MPC 1.22 s vs 0.0139 s
 
 
 def observations(env_id: str, n: int, seed: int = 0) -> np.ndarray:
@@ -38,87 +42,69 @@ def observations(env_id: str, n: int, seed: int = 0) -> np.ndarray:
     return np.array(out, dtype=np.float32)
 
 
-def time_calls(fn, inputs: list, warmup: int = 20) -> np.ndarray:
-    for x in inputs[:warmup]:
-        fn(x)
-    times = []
-    for x in inputs:
-        start = time.perf_counter()
-        fn(x)
-        times.append(1000.0 * (time.perf_counter() - start))
-    return np.array(times)
+def macs(net: nn.Module) -> int:
+    """:return: multiply-accumulates of one forward pass of one sample through the linear layers."""
+    return sum(m.in_features * m.out_features for m in net.modules() if isinstance(m, nn.Linear))
+
+
+def planner_macs(model: CriticPI2) -> int:
+    """:return: multiply-accumulates of the networks per env step of the planner (outcome functions excluded)."""
+    config: PlannerConfig = model.policy.planner_config
+    policy = model.policy
+    n_planned = config.horizon if config.open_loop else 1
+    per_candidate = config.horizon * macs(policy.dynamics.net) + (config.horizon - n_planned) * macs(policy.actor.net)
+    if config.use_critic:
+        per_candidate += macs(policy.critic.net)
+    return config.n_iterations * config.n_samples * per_candidate + macs(policy.actor.net)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="InvertedDoublePendulum-v5")
-    parser.add_argument("--steps", type=int, default=300, help="timed steps per variant")
+    parser.add_argument("--steps", type=int, default=300, help="timed steps per variant (a tenth for PI2 and MPC)")
+    parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--output", default=None, help="write the table as JSON here")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
 
     env_id = args.env
-    obs = observations(env_id, args.steps)
-    cpi2 = CriticPI2("MlpPolicy", env_id, seed=0)
-    base = cpi2.policy.planner_config
-    horizon = 50
-    variants = {
-        "criticpi2": base,
-        "pi2_h50": dataclasses.replace(base, horizon=horizon, open_loop=True, use_critic=False, greedy=False),
-        "mpc_h50_k1000": dataclasses.replace(
-            base,
-            horizon=horizon,
-            open_loop=True,
-            use_critic=False,
-            greedy=True,
-            sampling="uniform",
-            n_samples=1000,
-            n_iterations=1,
-        ),
+    obs = observations(env_id, args.steps + args.warmup + 16)
+    models = {
+        "criticpi2": CriticPI2("MlpPolicy", env_id, seed=0),
+        "pi2_h50": PI2("MlpPolicy", env_id, seed=0),
+        "mpc_h50_k1000": MPC("MlpPolicy", env_id, seed=0),
+        "criticpi2_actor_only": CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(plan_in_predict=False)),
+        "ddpg": DDPG("MlpPolicy", env_id, seed=0),
     }
-    policy = cpi2.policy
-    ddpg = DDPG("MlpPolicy", env_id, seed=0)
-
-    def planner_step(config):
-        def step(x):
-            policy.planner_config = config
-            policy.plan(th.as_tensor(x[None]), deterministic=False)
-
-        return step
-
-    def actor_step(x):
-        with th.inference_mode():
-            policy.actor(th.as_tensor(x[None]))
-
-    fns = {name: planner_step(cfg) for name, cfg in variants.items()}
-    fns["criticpi2_actor_only"] = actor_step
-    fns["ddpg"] = lambda x: ddpg.predict(x, deterministic=True)
+    slow = {"pi2_h50", "mpc_h50_k1000"}
+    times: dict[str, list[float]] = {name: [] for name in models}
+    batched = {f"criticpi2_{n}envs_per_env": n for n in (1, 4, 16)}
+    times.update({name: [] for name in batched})
+    for i in range(args.steps + args.warmup):
+        calls = [(name, model, obs[i : i + 1], 1) for name, model in models.items() if name not in slow or i % 10 == 0]
+        calls += [(name, models["criticpi2"], obs[i : i + n], n) for name, n in batched.items()]
+        for name, model, x, n in calls:
+            start = time.perf_counter()
+            model.predict(x, deterministic=False)
+            if i >= args.warmup:
+                times[name].append(1000.0 * (time.perf_counter() - start) / n)
     rows = {}
-    for name, fn in fns.items():
-        n = args.steps if not name.startswith(("pi2", "mpc")) else max(30, args.steps // 10)
-        t = time_calls(fn, list(obs[:n]), warmup=min(10, n // 3))
-        rows[name] = dict(median_ms=float(np.median(t)), p90_ms=float(np.percentile(t, 90)), mean_ms=float(t.mean()), n=n)
-    policy.planner_config = base
-    for n_envs in (1, 4, 16):
-        batch = [obs[i : i + n_envs] for i in range(0, len(obs) - n_envs, max(1, n_envs // 4))][: args.steps]
+    for name, t in times.items():
+        t = np.array(t)
+        rows[name] = dict(median_ms=float(np.median(t)), p90_ms=float(np.percentile(t, 90)), mean_ms=float(t.mean()), n=len(t))
+    for name in ("criticpi2", "pi2_h50", "mpc_h50_k1000"):
+        rows[name]["macs_per_step"] = planner_macs(models[name])
 
-        def batched(x):
-            policy.plan(th.as_tensor(x), deterministic=False)
-
-        t = time_calls(batched, batch) / n_envs
-        rows[f"criticpi2_{n_envs}envs_per_env"] = dict(
-            median_ms=float(np.median(t)), p90_ms=float(np.percentile(t, 90)), mean_ms=float(t.mean()), n=len(batch)
-        )
-
-    cfg = dataclasses.asdict(base)
-    print(f"{env_id}, torch threads {args.threads}, Critic PI2 planner {cfg}")
-    print("| variant | median ms/step | p90 ms/step | mean ms/step |\n|---|---|---|---|")
+    cfg = {k: v for k, v in vars(models["criticpi2"].policy.planner_config).items()}
+    print(f"{env_id}, torch threads {args.threads}, Critic PI2 planner {cfg}, net_arch {models['criticpi2'].policy.net_arch}")
+    print("| variant | median ms/step | p90 ms/step | mean ms/step | steps timed | MACs/step |\n|---|---|---|---|---|---|")
     for name, r in rows.items():
-        print(f"| {name} | {r['median_ms']:.3f} | {r['p90_ms']:.3f} | {r['mean_ms']:.3f} |")
+        mac = f"{r['macs_per_step'] / 1e6:.1f}M" if "macs_per_step" in r else ""
+        print(f"| {name} | {r['median_ms']:.3f} | {r['p90_ms']:.3f} | {r['mean_ms']:.3f} | {r['n']} | {mac} |")
     ref = rows["criticpi2"]["median_ms"]
-    print(f"ratio PI2-50 / Critic PI2: {rows['pi2_h50']['median_ms'] / ref:.1f}x (paper 78x)")
-    print(f"ratio MPC-50 / Critic PI2: {rows['mpc_h50_k1000']['median_ms'] / ref:.1f}x (paper 88x)")
+    for name, paper in PAPER_RATIOS.items():
+        print(f"ratio {name} / Critic PI2: {rows[name]['median_ms'] / ref:.1f}x (paper {paper:.0f}x)")
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         with open(args.output, "w") as f:

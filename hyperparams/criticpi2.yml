@@ -11,7 +11,7 @@ default: &default
   gradient_steps: 250
   tau: 0.005
   gamma: 0.99
-  n_samples: 128
+  n_samples: 32
   n_iterations: 3
   horizon: 3
   temperature: 0.1

@@ -8,7 +8,7 @@ default: &default
   use_critic: false
   greedy: false
   open_loop: true
-  n_samples: 128
+  n_samples: 32
   n_iterations: 3
 
 InvertedPendulum-v5:

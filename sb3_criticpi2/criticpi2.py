@@ -74,8 +74,10 @@ class CriticPI2(OffPolicyAlgorithm):
         ``"behaviour"`` (importance ratios of 1: n-step TD of the policy that collected the data, the planner)
     :param state_bound_margin: imagined states are clipped to the replay data's box widened by this
         fraction of its width on each side; None (default): no clipping
-    :param bound_values: clip the critic's values, in the planner and in V-trace targets, to
-        ``[min(0, min r), max(0, max r)] / (1 - gamma)`` of the replay rewards
+    :param bound_values: clip the critic's values, in the planner and in V-trace targets, to the
+        discounted returns the replay rewards allow: an episode has at most one terminating step, so
+        ``min(0, min r_alive) / (1 - gamma) + min(0, min r_end)`` up to the same with ``max``, where
+        ``r_end`` are the rewards of terminating steps and ``r_alive`` the others
     :param reward_model: ``"auto"`` (known functions when the env id is registered, else learned),
         ``"known"`` (fail if there are none) or ``"learned"``
     :param reward_fn: your own ``r(s, a, s')`` on batched tensors in env units (needs ``termination_fn``)
@@ -107,7 +109,7 @@ class CriticPI2(OffPolicyAlgorithm):
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 250,
         gradient_steps: int = 250,
-        n_samples: int = 128,
+        n_samples: int = 32,
         n_iterations: int = 3,
         horizon: int = 3,
         temperature: float = 0.1,
@@ -387,9 +389,10 @@ class CriticPI2(OffPolicyAlgorithm):
         obs = buffer.observations[:size].reshape(size * buffer.n_envs, -1)
         next_obs = buffer.next_observations[:size].reshape(size * buffer.n_envs, -1)
         rewards = buffer.rewards[:size].reshape(-1)
+        ends = (buffer.dones[:size] * (1.0 - buffer.timeouts[:size])).reshape(-1) > 0  # terminations
         if obs.shape[0] > 100_000:
             idx = np.random.randint(0, obs.shape[0], size=100_000)
-            obs, next_obs, rewards = obs[idx], next_obs[idx], rewards[idx]
+            obs, next_obs, rewards, ends = obs[idx], next_obs[idx], rewards[idx], ends[idx]
         if self._vec_normalize_env is not None:
             obs = self._vec_normalize_env.normalize_obs(obs)
             next_obs = self._vec_normalize_env.normalize_obs(next_obs)
@@ -407,8 +410,12 @@ class CriticPI2(OffPolicyAlgorithm):
             self.policy.dynamics.state_bounds.set(low - margin, high + margin)
         rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
         if self.bound_values:
+            # V = sum_{t<T} gamma^t r_t + gamma^T r_T with at most one terminating step T.
+            alive, end = rewards[~ends], rewards[ends]
             scale = 1.0 / (1.0 - self.gamma)
-            self.policy.value_bounds.set(rewards_t.min().clamp(max=0.0) * scale, rewards_t.max().clamp(min=0.0) * scale)
+            low = min(0.0, float(alive.min(initial=0.0))) * scale + min(0.0, float(end.min(initial=0.0)))
+            high = max(0.0, float(alive.max(initial=0.0))) * scale + max(0.0, float(end.max(initial=0.0)))
+            self.policy.value_bounds.set(th.tensor(low), th.tensor(high))
         if self.policy.reward_model is not None:
             self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
 

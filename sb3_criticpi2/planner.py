@@ -9,6 +9,7 @@ One core serves Critic PI2 and the planning baselines; they differ only in :clas
 - Random shooting MPC: uniform sequences, one iteration, best sequence's first action.
 """
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -39,7 +40,7 @@ class PlannerConfig:
     :param sampling: ``"gaussian"`` around the mean, or ``"uniform"`` over the action box (random shooting)
     """
 
-    n_samples: int = 128
+    n_samples: int = 32
     n_iterations: int = 3
     horizon: int = 3
     temperature: float = 0.1
@@ -86,6 +87,16 @@ def pi2_weights(costs: th.Tensor, temperature: float) -> th.Tensor:
     # A range of zero (all costs equal) becomes the smallest normal float: S = 0, uniform weights.
     c_range = (c_max - c_min).clamp_min_(th.finfo(costs.dtype).tiny)
     return th.softmax((costs - c_min).div_(c_range).mul_(-1.0 / temperature), dim=-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _discount_vector(gamma: float, horizon: int, dtype: th.dtype, device: th.device) -> th.Tensor:
+    return th.tensor([gamma**j for j in range(horizon)], dtype=dtype, device=device)  # (H,)
+
+
+def _discounts(gamma: float, horizon: int, like: th.Tensor) -> th.Tensor:
+    """:return: ``(1, gamma, ..., gamma^(H-1))`` in the dtype and on the device of ``like``, (H,)."""
+    return _discount_vector(gamma, horizon, like.dtype, like.device)
 
 
 def imagine_returns(
@@ -136,8 +147,7 @@ def imagine_returns(
     # alive[j] = no termination before step j: rewards up to and including the terminating step count.
     survives = (~terminated).to(obs.dtype).view(horizon, n)  # (H, N)
     alive = th.cat([survives.new_ones(1, n), survives]).cumprod_(dim=0)  # (H+1, N)
-    discounts = th.tensor([gamma**j for j in range(horizon)], dtype=obs.dtype, device=obs.device)  # (H,)
-    returns = discounts @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
+    returns = _discounts(gamma, horizon, obs) @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
     if value_fn is not None:
         returns.addcmul_(alive[horizon], value_fn(state), value=gamma**horizon)
     return returns.view(batch, n_samples)
@@ -186,11 +196,7 @@ def plan(
     act_dim = mean.shape[-1]
     value = value_fn if config.use_critic else None
 
-    best_score = th.full((batch,), -th.inf, dtype=obs.dtype, device=obs.device)  # (B,)
-    best_action = mean[:, 0].clone()  # (B, A)
-    # Uniform sampling has no mean candidate: every pick counts as a switch.
-    best_is_mean = th.full((batch,), config.sampling != "uniform", dtype=th.bool, device=obs.device)  # (B,)
-    rows = th.arange(batch, device=obs.device)
+    scores_seen, actions_seen = [], []  # per iteration: (B, K) scores and (B, K, A) first actions
     std = config.init_std
     shape = (config.n_iterations, batch, n_samples, n_planned, act_dim)
     if noise is None:
@@ -198,12 +204,14 @@ def plan(
         noise = draw(shape, generator=generator, dtype=obs.dtype, device=obs.device)  # (M, B, K, P, A)
     elif noise.shape != shape:
         raise ValueError(f"noise must have shape {shape} (M, B, K, P, A), got {tuple(noise.shape)}")
+    if config.sampling != "uniform":
+        noise = noise.clone()
+        noise[:, :, 0] = 0.0  # eq. 5: the current mean is always a candidate (it lies in the box)
     for m in range(config.n_iterations):
         if config.sampling == "uniform":
             candidates = noise[m] * 2.0 - 1.0  # (B, K, P, A)
         else:
-            candidates = (mean.unsqueeze(1) + std * noise[m]).clamp(-1.0, 1.0)  # (B, K, P, A)
-            candidates[:, 0] = mean  # eq. 5: the current mean is always a candidate
+            candidates = th.add(mean.unsqueeze(1), noise[m], alpha=std).clamp_(-1.0, 1.0)  # (B, K, P, A)
         returns = imagine_returns(obs, candidates, actor, dynamics, outcome_fn, value, config.horizon, gamma)  # (B, K)
         keep = None
         if not bool(th.isfinite(returns).all()):
@@ -216,13 +224,9 @@ def plan(
             keep = finite | ~finite.any(dim=1, keepdim=True)  # (B, K)
         rank_score = returns if keep is None else th.where(keep, returns, th.full_like(returns, -th.inf))
 
-        if config.greedy:  # keep the best candidate over all iterations
-            it_score, it_idx = rank_score.max(dim=1)  # (B,), (B,)
-            better = it_score > best_score  # (B,)
-            best_score = th.where(better, it_score, best_score)
-            best_action = th.where(better.unsqueeze(1), candidates[rows, it_idx, 0], best_action)
-            if config.sampling != "uniform":
-                best_is_mean = th.where(better, it_idx == 0, best_is_mean)
+        if config.greedy:
+            scores_seen.append(rank_score)
+            actions_seen.append(candidates[:, :, 0])
 
         # Path-integral update of the mean (eqs. 6-9), cost C = -R.
         weights = pi2_weights(-returns, config.temperature)  # (B, K)
@@ -233,6 +237,13 @@ def plan(
         std *= config.std_decay
 
     if config.greedy:
-        return PlanResult(best_action, best_score, (~best_is_mean).to(obs.dtype))
+        # Greedy keep-best: the best candidate over all iterations (the earliest one on ties).
+        best_score, best = th.cat(scores_seen, dim=1).max(dim=1)  # (B,), (B,) index into M*K
+        best_action = th.cat(actions_seen, dim=1)[th.arange(batch, device=obs.device), best]  # (B, A)
+        if config.sampling == "uniform":  # no mean candidate: every pick counts as a switch
+            switched = th.ones_like(best_score)
+        else:
+            switched = (best % n_samples != 0).to(obs.dtype)
+        return PlanResult(best_action, best_score, switched)
     weighted_score = (weights * returns).sum(dim=1)  # (B,) the last iteration's
     return PlanResult(mean[:, 0], weighted_score, th.zeros(batch, dtype=obs.dtype, device=obs.device))

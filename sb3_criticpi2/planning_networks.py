@@ -73,6 +73,9 @@ class PlanningNetworks:
         self._dyn_out_w, self._dyn_out_b = w_out * d_std, b_out * d_std + d_mean
         self._state_low, self._state_high = dynamics.state_bounds.low, dynamics.state_bounds.high
         self._value_low, self._value_high = critic.value_bounds.low, critic.value_bounds.high
+        # Infinite bounds (the defaults) clip nothing: skip the op.
+        self._clip_states = bool(th.isfinite(self._state_low).any() or th.isfinite(self._state_high).any())
+        self._clip_values = bool(th.isfinite(self._value_low).any() or th.isfinite(self._value_high).any())
 
         self._actor = self._fold_head(actor.net, obs_mean, obs_std)
         self._critic = self._fold_head(critic.net, obs_mean, obs_std)
@@ -94,7 +97,7 @@ class PlanningNetworks:
         pre = th.addmm(th.addmm(self._dyn_b0, obs, self._dyn_state_w), action, self._dyn_action_w)
         h = _hidden(self._dyn_act(pre), self._dyn_hidden, self._dyn_act)
         next_obs = th.addmm(self._dyn_out_b, h, self._dyn_out_w).add_(obs)
-        return th.clamp(next_obs, self._state_low, self._state_high)
+        return th.clamp(next_obs, self._state_low, self._state_high) if self._clip_states else next_obs
 
     def actor(self, obs: th.Tensor) -> th.Tensor:
         """:return: the actor's mean action, (N, act_dim)."""
@@ -102,4 +105,5 @@ class PlanningNetworks:
 
     def value(self, obs: th.Tensor) -> th.Tensor:
         """:return: ``V(s)`` within the value bounds, (N,)."""
-        return th.clamp(self._run_head(self._critic, obs), self._value_low, self._value_high).squeeze(-1)
+        value = self._run_head(self._critic, obs)
+        return (th.clamp(value, self._value_low, self._value_high) if self._clip_values else value).squeeze(-1)

@@ -325,6 +325,7 @@ class CriticPI2Policy(BasePolicy):
         self.planner_seed = planner_seed
         self.seed(planner_seed)
         self._planning_tensors: list[th.Tensor] | None = None
+        self._optimizer_steps = 0
         self._planning_cache: tuple[tuple, PlanningNetworks] | None = None
         self._build(lr_schedule)
 
@@ -348,8 +349,9 @@ class CriticPI2Policy(BasePolicy):
         )
         low = th.as_tensor(self.action_space.low, dtype=th.float32)
         high = th.as_tensor(self.action_space.high, dtype=th.float32)
-        self.register_buffer("action_low", low, persistent=False)
-        self.register_buffer("action_high", high, persistent=False)
+        # a_env = low + (a + 1) (high - low) / 2 = centre + a * half_range
+        self.register_buffer("action_centre", (low + high) / 2, persistent=False)
+        self.register_buffer("action_half_range", (high - low) / 2, persistent=False)
         # One optimizer over every trainable module: their losses touch disjoint parameters.
         params = [p for name, p in self.named_parameters() if not name.startswith("critic_target.")]
         kwargs = dict(self.optimizer_kwargs)
@@ -357,6 +359,11 @@ class CriticPI2Policy(BasePolicy):
             # The fused kernel updates every parameter in one call: half the time of the default on a CPU.
             kwargs["fused"] = True
         self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **kwargs)
+        # Fused kernels update the weights without bumping their version counters: count the steps.
+        self.optimizer.register_step_post_hook(self._count_optimizer_step)
+
+    def _count_optimizer_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
+        self._optimizer_steps += 1
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -394,7 +401,7 @@ class CriticPI2Policy(BasePolicy):
 
     def unscale_action_tensor(self, action: th.Tensor) -> th.Tensor:
         """:return: the action mapped from [-1, 1] to the env's bounds."""
-        return self.action_low + 0.5 * (action + 1.0) * (self.action_high - self.action_low)
+        return th.addcmul(self.action_centre, action, self.action_half_range)
 
     def outcome(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -417,15 +424,16 @@ class CriticPI2Policy(BasePolicy):
     def planning_networks(self) -> PlanningNetworks:
         """
         The folded inference copies of dynamics, actor and critic, rebuilt only when a weight or a
-        normaliser statistic changed since the last call (every in-place change of a tensor bumps
-        its version counter: optimiser steps, ``load_state_dict``, normaliser updates).
+        normaliser statistic changed since the last call: a step of the policy's optimiser (counted by
+        a hook), or any other in-place change of a tensor (``load_state_dict``, normaliser updates),
+        which bumps its version counter.
 
         :return: networks matching the current weights
         """
         if self._planning_tensors is None:
             modules = (self.dynamics, self.actor, self.critic)
             self._planning_tensors = [t for m in modules for t in (*m.parameters(), *m.buffers())]
-        versions = tuple((t.data_ptr(), t._version) for t in self._planning_tensors)
+        versions = (self._optimizer_steps, *((t.data_ptr(), t._version) for t in self._planning_tensors))
         if self._planning_cache is None or self._planning_cache[0] != versions:
             self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic))
         return self._planning_cache[1]
@@ -457,6 +465,18 @@ class CriticPI2Policy(BasePolicy):
                 generator,
             )
 
+    def set_training_mode(self, mode: bool) -> None:
+        """
+        Put the policy in training or evaluation mode; a no-op when it is in that mode already.
+
+        SB3 calls this in every ``predict``; walking the ~40 submodules cost more than planning's
+        bookkeeping. None of the networks has a mode-dependent layer (no dropout, no batch norm).
+
+        :param mode: True for training mode
+        """
+        if mode != self.training:
+            super().set_training_mode(mode)
+
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self._predict(obs, deterministic)
 
@@ -464,5 +484,6 @@ class CriticPI2Policy(BasePolicy):
         assert isinstance(observation, th.Tensor)
         obs = observation.float().reshape(observation.shape[0], -1)
         if not self.plan_in_predict:
-            return self.actor(obs)
+            with th.inference_mode():
+                return self.planning_networks().actor(obs)
         return self.plan(obs, deterministic).action
