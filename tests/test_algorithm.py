@@ -225,3 +225,22 @@ def test_baselines_are_planner_configurations_with_their_own_run_names(tmp_path)
     assert all(th.equal(a, b) for a, b in zip(critic, pi2.policy.critic.parameters(), strict=True))
     assert not all(th.equal(a, b) for a, b in zip(actor, pi2.policy.actor.parameters(), strict=True))
     assert [p.name for p in tmp_path.iterdir()] == ["PI2_1"]
+
+
+def test_value_bounds_contain_every_discounted_return_of_the_replay_data():
+    """``bound_values``: at most one terminating step per episode, so the bound is tighter than min r / (1 - gamma)."""
+    model = CriticPI2("MlpPolicy", "InvertedDoublePendulum-v5", seed=0, bound_values=True, **{**FAST, "learning_starts": 400})
+    model.learn(450)
+    buf = model.replay_buffer
+    size = buf.size()
+    rewards, dones = buf.rewards[:size, 0], buf.dones[:size, 0] * (1 - buf.timeouts[:size, 0])
+    low, high = float(model.policy.value_bounds.low), float(model.policy.value_bounds.high)
+    returns, ret = [], 0.0
+    ends = np.flatnonzero(dones)
+    assert len(ends) > 10 and rewards[ends].min() < 0  # IDP pays -penalty on the terminating step
+    for t in range(ends[-1], -1, -1):  # returns-to-go of the finished episodes
+        ret = rewards[t] + (0.0 if dones[t] else model.gamma * ret)
+        returns.append(ret)
+    assert low <= min(returns) and max(returns) <= high
+    assert low > rewards.min() / (1 - model.gamma)  # the old bound let V go far below any return
+    assert low == pytest.approx(min(0.0, rewards[ends].min()), rel=1e-5)
