@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch as th
 from fast_settings import FAST
-from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import MPC, PI2, CriticPI2, CriticPI2Policy
 
@@ -119,16 +119,18 @@ def test_bad_spaces_are_rejected_before_work():
 
 def test_learns_inverted_pendulum():
     """
-    A fixed seed and a short budget: evaluated every 250 steps (5 deterministic episodes), the
-    return reaches 500 within 2,000 env steps; a broken planner, critic or model stays far below.
+    A fixed seed and a short budget: evaluated after every 250 steps of training (5 deterministic
+    episodes, as ``benchmarks/sample_efficiency.py`` does), the return reaches 500 within 2,000
+    env steps; a broken planner, critic or model stays far below.
     """
     th.set_num_threads(1)
     model = CriticPI2("MlpPolicy", gym.make("InvertedPendulum-v5"), seed=0)
     eval_env = make_vec_env("InvertedPendulum-v5", n_envs=5, seed=100)
-    stop = StopTrainingOnRewardThreshold(reward_threshold=500, verbose=0)
-    evaluations = EvalCallback(eval_env, callback_on_new_best=stop, n_eval_episodes=5, eval_freq=250, verbose=0)
-    model.learn(2000, callback=evaluations)
-    assert evaluations.best_mean_reward >= 500, evaluations.evaluations_results
+    returns = []
+    while model.num_timesteps < 2000 and max(returns, default=0.0) < 500:
+        model.learn(250, reset_num_timesteps=False)
+        returns.append(evaluate_policy(model, eval_env, n_eval_episodes=5, deterministic=True)[0])
+    assert max(returns) >= 500, returns
 
 
 def test_logs_losses_and_planner_statistics(tmp_path):
