@@ -259,6 +259,32 @@ def gaussian_log_prob(action: th.Tensor, mean: th.Tensor, std: float) -> th.Tens
     return (-((action - mean) ** 2) / (2 * var) - 0.5 * np.log(2 * np.pi * var)).sum(dim=-1)
 
 
+NETWORKS = ("dynamics", "actor", "critic", "reward")
+DEFAULT_NET_ARCH = [256, 256]
+
+
+def resolve_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> dict[str, list[int]]:
+    """
+    Hidden layers of each network from ``net_arch``: one list for all, or a dict by network name
+    (``dynamics``, ``actor``, ``critic``, ``reward``; missing ones get ``[256, 256]``).
+
+    :param net_arch: the policy's argument
+    :return: hidden layer sizes of every network
+    """
+    if net_arch is None or isinstance(net_arch, dict):
+        given = dict(net_arch or {})
+        unknown = sorted(set(given) - set(NETWORKS))
+        if unknown:
+            raise ValueError(f"net_arch has unknown networks {unknown}; choose from {list(NETWORKS)}")
+        archs = {name: list(given.get(name, DEFAULT_NET_ARCH)) for name in NETWORKS}
+    else:
+        archs = {name: list(net_arch) for name in NETWORKS}
+    for name, arch in archs.items():
+        if len(arch) == 0 or not all(isinstance(size, int) and size > 0 for size in arch):
+            raise ValueError(f"net_arch of the {name} needs at least one hidden layer of positive int sizes, got {arch}")
+    return archs
+
+
 class CriticPI2Policy(BasePolicy):
     """
     Policy of Critic PI2: dynamics model, actor, V critic (with target), optional learned reward and
@@ -267,7 +293,8 @@ class CriticPI2Policy(BasePolicy):
     :param observation_space: Observation space (flat Box)
     :param action_space: Action space (bounded Box)
     :param lr_schedule: Learning rate schedule
-    :param net_arch: hidden layers of every network
+    :param net_arch: hidden layers of every network, or a dict of them by network (``dynamics``,
+        ``actor``, ``critic``, ``reward``; see :func:`resolve_net_arch`)
     :param activation_fn: activation function
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param planner: planner settings (set by the algorithm)
@@ -286,7 +313,7 @@ class CriticPI2Policy(BasePolicy):
         observation_space: spaces.Box,
         action_space: spaces.Box,
         lr_schedule: Schedule,
-        net_arch: list[int] | None = None,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
         activation_fn: type[nn.Module] = nn.SiLU,
         actor_std: float = 0.1,
         planner: PlannerConfig | None = None,
@@ -309,9 +336,7 @@ class CriticPI2Policy(BasePolicy):
         )
         if (reward_fn is None) != (termination_fn is None):
             raise ValueError("Give both reward_fn and termination_fn, or neither (to learn both)")
-        self.net_arch = [256, 256] if net_arch is None else list(net_arch)
-        if len(self.net_arch) == 0:
-            raise ValueError("net_arch needs at least one hidden layer")
+        self.net_arch = resolve_net_arch(net_arch)
         self.activation_fn = activation_fn
         self.actor_std = actor_std
         self.planner_config = planner or PlannerConfig()
@@ -332,16 +357,18 @@ class CriticPI2Policy(BasePolicy):
     def _build(self, lr_schedule: Schedule) -> None:
         obs_dim = int(np.prod(self.observation_space.shape))
         act_dim = int(np.prod(self.action_space.shape))
-        args = (self.net_arch, self.activation_fn)
+        arch, act = self.net_arch, self.activation_fn
         self.obs_normalizer = Normalizer(obs_dim)
-        self.dynamics = DynamicsModel(obs_dim, act_dim, self.obs_normalizer, *args)
-        self.actor = Actor(obs_dim, act_dim, self.obs_normalizer, *args, std=self.actor_std)
+        self.dynamics = DynamicsModel(obs_dim, act_dim, self.obs_normalizer, arch["dynamics"], act)
+        self.actor = Actor(obs_dim, act_dim, self.obs_normalizer, arch["actor"], act, std=self.actor_std)
         self.value_bounds = Bounds(1)
-        self.critic = ValueCritic(obs_dim, self.obs_normalizer, self.value_bounds, *args)
-        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, self.value_bounds, *args)
+        self.critic = ValueCritic(obs_dim, self.obs_normalizer, self.value_bounds, arch["critic"], act)
+        self.critic_target = ValueCritic(obs_dim, self.obs_normalizer, self.value_bounds, arch["critic"], act)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.reward_model = RewardModel(obs_dim, act_dim, self.obs_normalizer, *args) if self.reward_fn is None else None
+        self.reward_model = (
+            RewardModel(obs_dim, act_dim, self.obs_normalizer, arch["reward"], act) if self.reward_fn is None else None
+        )
         self.known_task = (
             None
             if self.reward_fn is None or self.termination_fn is None

@@ -7,7 +7,13 @@ from sb3_criticpi2.policies import CriticPI2Policy
 
 
 @pytest.mark.parametrize(
-    "act_dim,net_arch,activation", [(1, [32, 32], th.nn.SiLU), (3, [16], th.nn.ReLU), (2, [8, 8, 8], th.nn.Tanh)]
+    "act_dim,net_arch,activation",
+    [
+        (1, [32, 32], th.nn.SiLU),
+        (3, [16], th.nn.ReLU),
+        (2, [8, 8, 8], th.nn.Tanh),
+        (1, dict(dynamics=[32, 32], actor=[8], critic=[16, 4]), th.nn.SiLU),
+    ],
 )
 def test_folded_networks_compute_the_modules(act_dim, net_arch, activation):
     obs_space = spaces.Box(-10, 10, (5,))
@@ -61,3 +67,15 @@ def test_folded_networks_follow_every_change_of_the_weights():
     with th.inference_mode():
         th.testing.assert_close(actor_out(), policy.actor(obs))
         th.testing.assert_close(policy.planning_networks().value(obs), policy.critic.bounded(obs))
+
+
+def test_net_arch_by_network():
+    obs_space, act_space = spaces.Box(-10, 10, (5,)), spaces.Box(-2, 2, (1,))
+    policy = CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=dict(actor=[8], critic=[16, 4]))
+    assert [m.out_features for m in policy.actor.net if isinstance(m, th.nn.Linear)] == [8, 1]
+    assert [m.out_features for m in policy.critic_target.net if isinstance(m, th.nn.Linear)] == [16, 4, 1]
+    assert [m.out_features for m in policy.dynamics.net if isinstance(m, th.nn.Linear)] == [256, 256, 5]
+    with pytest.raises(ValueError, match="unknown networks \\['critics'\\]"):
+        CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=dict(critics=[8]))
+    with pytest.raises(ValueError, match="net_arch of the actor"):
+        CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=dict(actor=[]))
