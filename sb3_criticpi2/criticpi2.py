@@ -399,12 +399,15 @@ class CriticPI2(OffPolicyAlgorithm):
             rewards = self._vec_normalize_env.normalize_reward(rewards)
         obs_t = th.as_tensor(obs, dtype=th.float32, device=self.device)
         next_t = th.as_tensor(next_obs, dtype=th.float32, device=self.device)
-        # The networks see imagined next states too: their statistics come from both ends of the
-        # transitions. A feature that is constant in the observations but not in the next ones
-        # (InvertedDoublePendulum's constraint force, nonzero only in some terminal observations)
-        # otherwise gets the floor std, and imagined deviations in it explode through the model.
-        self.policy.obs_normalizer.update(th.cat([obs_t, next_t]))
+        self.policy.obs_normalizer.update(obs_t)
         self.policy.dynamics.delta_normalizer.update(next_t - obs_t)
+        # States spread at least as much as one step moves them: a feature that is constant in the
+        # observations but not in the next ones (InvertedDoublePendulum's constraint force, nonzero
+        # only in some terminal observations) would otherwise get the floor std, and imagined
+        # deviations in it would explode through the model.
+        self.policy.obs_normalizer.std.copy_(
+            th.maximum(self.policy.obs_normalizer.std, self.policy.dynamics.delta_normalizer.std)
+        )
         # Optionally keep imagined states within the data's box (plus a margin) and values within
         # what the rewards allow: [min(0, min r), max(0, max r)] / (1 - gamma).
         if self.state_bound_margin is not None:

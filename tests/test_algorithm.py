@@ -246,3 +246,26 @@ def test_value_bounds_contain_every_discounted_return_of_the_replay_data():
     assert low <= min(returns) and max(returns) <= high
     assert low > rewards.min() / (1 - model.gamma)  # the old bound let V go far below any return
     assert low == pytest.approx(min(0.0, rewards[ends].min()), rel=1e-5)
+
+
+def test_a_feature_constant_in_observations_cannot_blow_up_imagination():
+    """
+    InvertedDoublePendulum's constraint force is 0 in early observations but not in some terminal
+    next observations. Its input std must not stay at the floor: an imagined deviation of 0.01
+    would become a z-score of 100 and the model's rollouts would explode.
+    """
+    model = CriticPI2("MlpPolicy", "InvertedDoublePendulum-v5", seed=0, **{**FAST, "learning_starts": 10_000})
+    model.learn(300)
+    buf = model.replay_buffer
+    size = buf.size()
+    assert (buf.observations[:size, 0, 8] == 0).all()
+    ends = np.flatnonzero(buf.dones[:size, 0])[:5]
+    buf.next_observations[ends, 0, 8] = 10.0  # the cart hit the rail at these terminations
+    model._update_normalizers()
+    normalizer = model.policy.obs_normalizer
+    obs = th.as_tensor(buf.observations[:1, 0], dtype=th.float32)
+    deviated = obs.clone()
+    deviated[0, 8] += 0.01
+    assert (normalizer(deviated) - normalizer(obs)).abs().max() < 1.0
+    # Informative features keep their own spread.
+    th.testing.assert_close(normalizer.std[:8], th.as_tensor(buf.observations[:size, 0, :8]).float().std(0, unbiased=False))
