@@ -3,8 +3,8 @@ Planning cost per env step of ``predict`` on InvertedDoublePendulum-v5, one proc
 
 Times ``model.predict`` of Critic PI2 at its defaults, its actor-only path (``plan_in_predict=False``),
 PI2 with horizon 50 (the same K and M, open-loop sequences, Monte Carlo scoring), random-shooting MPC
-with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and interleaved call by
-call so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in one batched call (ms
+with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and interleaved in
+rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in one batched call (ms
 per env step). Networks are untrained: the cost of a step does not depend on the weights. The table
 also gives each planner's multiply-accumulates per env step (the FLOP floor).
 
@@ -61,8 +61,9 @@ def planner_macs(model: CriticPI2) -> int:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="InvertedDoublePendulum-v5")
-    parser.add_argument("--steps", type=int, default=300, help="timed steps per variant (a tenth for PI2 and MPC)")
+    parser.add_argument("--steps", type=int, default=300, help="timed steps per variant (about a tenth for PI2 and MPC)")
     parser.add_argument("--warmup", type=int, default=20)
+    parser.add_argument("--block", type=int, default=10, help="consecutive calls per variant and round")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--output", default=None, help="write the table as JSON here")
     args = parser.parse_args()
@@ -81,14 +82,27 @@ def main() -> None:
     times: dict[str, list[float]] = {name: [] for name in models}
     batched = {f"criticpi2_{n}envs_per_env": n for n in (1, 4, 16)}
     times.update({name: [] for name in batched})
-    for i in range(args.steps + args.warmup):
-        calls = [(name, model, obs[i : i + 1], 1) for name, model in models.items() if name not in slow or i % 10 == 0]
-        calls += [(name, models["criticpi2"], obs[i : i + n], n) for name, n in batched.items()]
-        for name, model, x, n in calls:
-            start = time.perf_counter()
-            model.predict(x, deterministic=False)
-            if i >= args.warmup:
-                times[name].append(1000.0 * (time.perf_counter() - start) / n)
+    # Rounds of blocks: each variant runs ``--block`` consecutive calls per round (the first one
+    # untimed, it pays for the caches the other variants evicted); PI2 and MPC every tenth round.
+    block = args.block
+    for r in range(-(args.warmup // block), args.steps // (block - 1) + 1):
+        for name, model in models.items():
+            if name in slow and r % 10 != 0:
+                continue
+            start_row = (max(r, 0) * block) % (len(obs) - block)
+            for j in range(block):
+                x = obs[start_row + j : start_row + j + 1]
+                start = time.perf_counter()
+                model.predict(x, deterministic=False)
+                if r >= 0 and j > 0:
+                    times[name].append(1000.0 * (time.perf_counter() - start))
+        for name, n in batched.items():
+            for j in range(block):
+                x = obs[(max(r, 0) * block + j) % (len(obs) - n) :][:n]
+                start = time.perf_counter()
+                models["criticpi2"].predict(x, deterministic=False)
+                if r >= 0 and j > 0:
+                    times[name].append(1000.0 * (time.perf_counter() - start) / n)
     rows = {}
     for name, t in times.items():
         t = np.array(t)
