@@ -409,7 +409,7 @@ class CriticPI2(OffPolicyAlgorithm):
             th.maximum(self.policy.obs_normalizer.std, self.policy.dynamics.delta_normalizer.std)
         )
         # Optionally keep imagined states within the data's box (plus a margin) and values within
-        # what the rewards allow: [min(0, min r), max(0, max r)] / (1 - gamma).
+        # the discounted returns the rewards allow (see ``bound_values``).
         if self.state_bound_margin is not None:
             low = th.minimum(obs_t.min(dim=0).values, next_t.min(dim=0).values)
             high = th.maximum(obs_t.max(dim=0).values, next_t.max(dim=0).values)
