@@ -415,7 +415,6 @@ class CriticPI2(OffPolicyAlgorithm):
             high = th.maximum(obs_t.max(dim=0).values, next_t.max(dim=0).values)
             margin = self.state_bound_margin * (high - low)
             self.policy.dynamics.state_bounds.set(low - margin, high + margin)
-        rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
         if self.bound_values:
             # V = sum_{t<T} gamma^t r_t + gamma^T r_T with at most one terminating step T.
             alive, end = rewards[~ends], rewards[ends]
@@ -424,6 +423,7 @@ class CriticPI2(OffPolicyAlgorithm):
             high = max(0.0, float(alive.max(initial=0.0))) * scale + max(0.0, float(end.max(initial=0.0)))
             self.policy.value_bounds.set(th.tensor(low), th.tensor(high))
         if self.policy.reward_model is not None:
+            rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
             self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
@@ -464,9 +464,9 @@ class CriticPI2(OffPolicyAlgorithm):
             # Planners that do not bootstrap (Monte Carlo scoring) have no use for it.
             if self.use_critic:
                 with th.no_grad():
-                    flat_obs = obs.reshape(batch * n, -1)
                     values, next_values = sequence_values(policy.critic_target.bounded, obs, next_obs, seq.mask)
                     if self.vtrace_target == "actor":
+                        flat_obs = obs.reshape(batch * n, -1)
                         log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
                         log_rhos = log_pi - seq.behaviour_log_probs
                     else:

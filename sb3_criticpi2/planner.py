@@ -90,13 +90,9 @@ def pi2_weights(costs: th.Tensor, temperature: float) -> th.Tensor:
 
 
 @functools.lru_cache(maxsize=64)
-def _discount_vector(gamma: float, horizon: int, dtype: th.dtype, device: th.device) -> th.Tensor:
-    return th.tensor([gamma**j for j in range(horizon)], dtype=dtype, device=device)  # (H,)
-
-
-def _discounts(gamma: float, horizon: int, like: th.Tensor) -> th.Tensor:
-    """:return: ``(1, gamma, ..., gamma^(H-1))`` in the dtype and on the device of ``like``, (H,)."""
-    return _discount_vector(gamma, horizon, like.dtype, like.device)
+def _discounts(gamma: float, horizon: int, dtype: th.dtype, device: th.device) -> th.Tensor:
+    """:return: ``(1, gamma, ..., gamma^(H-1))``, (H,), made once per setting."""
+    return th.tensor([gamma**j for j in range(horizon)], dtype=dtype, device=device)
 
 
 def imagine_returns(
@@ -147,7 +143,7 @@ def imagine_returns(
     # alive[j] = no termination before step j: rewards up to and including the terminating step count.
     survives = (~terminated).to(obs.dtype).view(horizon, n)  # (H, N)
     alive = th.cat([survives.new_ones(1, n), survives]).cumprod_(dim=0)  # (H+1, N)
-    returns = _discounts(gamma, horizon, obs) @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
+    returns = _discounts(gamma, horizon, obs.dtype, obs.device) @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
     if value_fn is not None:
         returns.addcmul_(alive[horizon], value_fn(state), value=gamma**horizon)
     return returns.view(batch, n_samples)
@@ -204,8 +200,9 @@ def plan(
         noise = draw(shape, generator=generator, dtype=obs.dtype, device=obs.device)  # (M, B, K, P, A)
     elif noise.shape != shape:
         raise ValueError(f"noise must have shape {shape} (M, B, K, P, A), got {tuple(noise.shape)}")
+    else:
+        noise = noise.clone()  # the caller's tensor stays as it was
     if config.sampling != "uniform":
-        noise = noise.clone()
         noise[:, :, 0] = 0.0  # eq. 5: the current mean is always a candidate (it lies in the box)
     for m in range(config.n_iterations):
         if config.sampling == "uniform":

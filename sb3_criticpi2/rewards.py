@@ -61,22 +61,6 @@ def inverted_pendulum_v4_reward(obs: th.Tensor, action: th.Tensor, next_obs: th.
     return th.ones_like(next_obs[:, 0])
 
 
-def _double_pendulum_tip(next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-    # obs: [x, sin t1, sin t2, cos t1, cos t2, ...]; sin/cos(t1 + t2) by the addition theorems.
-    x, s1, s2, c1, c2 = (next_obs[:, i] for i in range(5))
-    s12 = s1 * c2 + c1 * s2
-    c12 = c1 * c2 - s1 * s2
-    x_tip = x + 0.6 * s1 + 0.6 * s12
-    y_tip = 0.6 * c1 + 0.6 * c12
-    return x_tip, y_tip
-
-
-def inverted_double_pendulum_termination(next_obs: th.Tensor) -> th.Tensor:
-    """InvertedDoublePendulum: the tip falls to ``y <= 1``."""
-    _, y_tip = _double_pendulum_tip(next_obs)
-    return ~(y_tip > 1.0)
-
-
 # The tip as an affine map of observation features (sin/cos of t1 + t2 by the addition theorems):
 # (x, s1, s2, c1, c2, w0, w1, w2) and (s1 c2, c1 s2, c1 c2, s1 s2) -> (x_tip, y_tip - 2, w1, w2).
 _PRODUCT_LEFT = th.tensor([1, 3, 3, 1])  # s1, c1, c1, s1
@@ -128,6 +112,11 @@ def _double_pendulum_penalty(next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]
     products = next_obs[:, _PRODUCT_LEFT] * next_obs[:, _PRODUCT_RIGHT]  # (N, 4)
     terms = th.addmm(th.addmm(offset, next_obs[:, :8], from_obs), products, from_products)  # (N, 4)
     return terms.square() @ weights, terms[:, 1] > -1.0
+
+
+def inverted_double_pendulum_termination(next_obs: th.Tensor) -> th.Tensor:
+    """InvertedDoublePendulum: the tip falls to ``y <= 1``."""
+    return ~_double_pendulum_penalty(next_obs)[1]
 
 
 def inverted_double_pendulum_v4_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
