@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 THRESHOLDS = {"InvertedPendulum-v5": 1000.0, "InvertedDoublePendulum-v5": 9300.0}
 # Evaluation points: dense where the bars are, sparse later (an evaluation of 5 full episodes plans 5,000 steps).
@@ -31,12 +30,20 @@ HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi
 
 
 def load_hyperparams(env_id: str, overrides: dict) -> dict:
-    with open(HYPERPARAMS) as f:
-        config = yaml.safe_load(f)
-    if env_id not in config:
-        raise KeyError(f"{HYPERPARAMS} has no entry for {env_id!r}; entries: {sorted(config)}")
-    params = dict(config[env_id])
-    params.update(overrides)
+    """
+    The env's entry of ``hyperparams/criticpi2.yml`` (read and checked as the zoo CLI does), with overrides.
+
+    :param env_id: gymnasium env id
+    :param overrides: constructor arguments that replace the file's
+    :return: keyword arguments for :class:`CriticPI2` (the zoo-only keys removed)
+    """
+    from sb3_criticpi2 import CriticPI2
+    from sb3_criticpi2.zoo import check_hyperparams, hyperparams_entry
+    from sb3_criticpi2.zoo import load_hyperparams as read_zoo_file
+
+    key, entry = hyperparams_entry(read_zoo_file(str(HYPERPARAMS)), env_id, str(HYPERPARAMS))
+    params = {**entry, **overrides}
+    check_hyperparams("criticpi2", CriticPI2, params, f"{HYPERPARAMS} [{key}] with --params")
     for key in ("n_timesteps", "policy", "n_envs"):
         params.pop(key, None)
     if "train_freq" in params and isinstance(params["train_freq"], list):
