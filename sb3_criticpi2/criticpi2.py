@@ -24,7 +24,7 @@ from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
-from sb3_criticpi2.vtrace import sequence_values, vtrace_targets
+from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence_values, vtrace_targets
 
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
 
@@ -464,24 +464,30 @@ class CriticPI2(OffPolicyAlgorithm):
             # Planners that do not bootstrap (Monte Carlo scoring) have no use for it.
             if self.use_critic:
                 with th.no_grad():
-                    values, next_values = sequence_values(policy.critic_target.bounded, obs, next_obs, seq.mask)
-                    if self.vtrace_target == "actor":
-                        flat_obs = obs.reshape(batch * n, -1)
-                        log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
-                        log_rhos = log_pi - seq.behaviour_log_probs
+                    if self.vtrace_target == "behaviour" and self.rho_bar >= 1.0 and self.c_bar >= 1.0:
+                        # All ratios are 1: V-trace is the n-step return, so the target critic only
+                        # evaluates each sequence's bootstrap state (B states instead of B * (n + 1)).
+                        bootstrap = policy.critic_target.bounded(bootstrap_observations(next_obs, seq.mask))  # (B,)
+                        targets = nstep_targets(bootstrap, seq.rewards, seq.terminations, seq.mask, self.gamma)
                     else:
-                        log_rhos = th.zeros_like(seq.rewards)
-                    targets = vtrace_targets(
-                        values,
-                        next_values,
-                        seq.rewards,
-                        seq.terminations,
-                        log_rhos,
-                        seq.mask,
-                        self.gamma,
-                        self.rho_bar,
-                        self.c_bar,
-                    )
+                        values, next_values = sequence_values(policy.critic_target.bounded, obs, next_obs, seq.mask)
+                        if self.vtrace_target == "actor":
+                            flat_obs = obs.reshape(batch * n, -1)
+                            log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
+                            log_rhos = log_pi - seq.behaviour_log_probs
+                        else:
+                            log_rhos = th.zeros_like(seq.rewards)
+                        targets = vtrace_targets(
+                            values,
+                            next_values,
+                            seq.rewards,
+                            seq.terminations,
+                            log_rhos,
+                            seq.mask,
+                            self.gamma,
+                            self.rho_bar,
+                            self.c_bar,
+                        )
                 predicted = policy.critic(obs0)
                 critic_loss = F.mse_loss(predicted, targets)
                 loss = loss + critic_loss

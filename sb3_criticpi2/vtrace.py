@@ -82,3 +82,45 @@ def sequence_values(
     next_values = th.cat([values[:, 1:], values.new_zeros(batch, 1)], dim=1)  # (batch, n) V(x_{t+1}) inside
     next_values[rows, last] = out[batch * n :]  # the last step's own next observation
     return values, next_values
+
+
+def bootstrap_observations(next_observations: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    """
+    The next observation of each sequence's last step: the state an n-step return bootstraps from.
+
+    :param next_observations: each transition's next observation, shape (batch, n, obs_dim)
+    :param mask: 1 for steps of the sequence, a prefix of ones per row, shape (batch, n)
+    :return: shape (batch, obs_dim)
+    """
+    last = mask.sum(dim=1).long() - 1  # (batch,)
+    return next_observations[th.arange(next_observations.shape[0], device=mask.device), last]
+
+
+def nstep_targets(
+    bootstrap_values: th.Tensor, rewards: th.Tensor, terminations: th.Tensor, mask: th.Tensor, gamma: float
+) -> th.Tensor:
+    """
+    V-trace targets (eq. 15) when every ratio ``rho_t``, ``c_i`` is 1, in closed form.
+
+    With ``rho_t = c_i = 1`` the ``V(x_t)`` terms of consecutive ``delta_t`` cancel (inside a
+    sequence the next observation of step ``t`` is the observation of step ``t + 1``), leaving the
+    n-step return ``sum_{t<L} gamma^t r_t + gamma^L (1 - done_{L-1}) V(x_{s+L})`` over the ``L``
+    steps of the sequence. So only the bootstrap state needs the critic: one state per sequence
+    instead of ``n + 1``. This is V-trace with target policy = behaviour policy, or with
+    ``rho_bar, c_bar >= 1`` and on-policy data; :func:`vtrace_targets` is the general form.
+
+    :param bootstrap_values: ``V`` of each sequence's last next observation (see
+        :func:`bootstrap_observations`), shape (batch,)
+    :param rewards: ``r_t``, shape (batch, n)
+    :param terminations: 1 where ``x_{t+1}`` is terminal (not a truncation), shape (batch, n)
+    :param mask: 1 for steps that belong to the sequence, a prefix of ones per row, shape (batch, n)
+    :param gamma: discount factor
+    :return: the targets, shape (batch,)
+    """
+    with th.no_grad():
+        n = rewards.shape[1]
+        discounts = gamma ** th.arange(n + 1, dtype=rewards.dtype, device=rewards.device)  # (n+1,)
+        length = mask.sum(dim=1).long()  # (batch,) L
+        rows = th.arange(rewards.shape[0], device=rewards.device)
+        alive = 1.0 - terminations[rows, length - 1]  # (batch,) no bootstrap after a termination
+        return (mask * rewards) @ discounts[:n] + discounts[length] * alive * bootstrap_values

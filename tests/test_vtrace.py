@@ -107,17 +107,16 @@ def test_zero_ratios_keep_the_value():
     np.testing.assert_allclose(got.numpy(), values[:, 0], atol=1e-12)
 
 
-@pytest.mark.parametrize("buffer_size,steps,n_envs", [(200, 120, 1), (40, 130, 2)])
-def test_sequence_values_equal_values_of_each_state(buffer_size, steps, n_envs):
-    """One call on n + 1 states per sequence gives V(x_t) and V(x_{t+1}) of every step in the sequence."""
+def replay_sequences(buffer_size: int, steps: int, n_envs: int, rewards: bool = False):
+    """Sequences from a buffer with terminations, truncations, wraparound; observation = (time, env)."""
     from gymnasium import spaces
 
     from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
-    from sb3_criticpi2.vtrace import sequence_values
 
     obs_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
     buf = CriticPI2ReplayBuffer(buffer_size * n_envs, obs_space, spaces.Box(-1, 1, (1,)), device="cpu", n_envs=n_envs)
     ends = {7: "done", 15: "timeout", 16: "done", 40: "timeout", 41: "timeout", 77: "done", 100: "timeout"}
+    ends.update({110: "done", 121: "done"})
     for t in range(steps):
         obs = np.array([[t, e] for e in range(n_envs)], dtype=np.float32)
         end = [ends.get(t + 3 * e) for e in range(n_envs)]
@@ -125,9 +124,18 @@ def test_sequence_values_equal_values_of_each_state(buffer_size, steps, n_envs):
         next_obs = np.array([[1000 + t if end[e] else t + 1, e] for e in range(n_envs)], dtype=np.float32)
         infos = [{"TimeLimit.truncated": end[e] == "timeout"} for e in range(n_envs)]
         buf.set_pending(np.zeros((n_envs, 1)), np.zeros(n_envs))
-        buf.add(obs, next_obs, np.zeros((n_envs, 1)), np.zeros(n_envs), np.array([e is not None for e in end]), infos)
+        reward = np.cos(obs[:, 0] + 0.5 * obs[:, 1]) if rewards else np.zeros(n_envs)
+        buf.add(obs, next_obs, np.zeros((n_envs, 1)), reward, np.array([e is not None for e in end]), infos)
     np.random.seed(0)
-    seq = buf.sample_sequences(1000, 5)
+    return buf.sample_sequences(1000, 5)
+
+
+@pytest.mark.parametrize("buffer_size,steps,n_envs", [(200, 120, 1), (40, 130, 2)])
+def test_sequence_values_equal_values_of_each_state(buffer_size, steps, n_envs):
+    """One call on n + 1 states per sequence gives V(x_t) and V(x_{t+1}) of every step in the sequence."""
+    from sb3_criticpi2.vtrace import sequence_values
+
+    seq = replay_sequences(buffer_size, steps, n_envs)
     weights = th.tensor([0.3, -1.7])
 
     def value_fn(x):
@@ -138,3 +146,26 @@ def test_sequence_values_equal_values_of_each_state(buffer_size, steps, n_envs):
     assert inside[:, 0].all() and (~inside).any() and inside.all(dim=1).any()
     th.testing.assert_close(values[inside], value_fn(seq.observations[inside]))
     th.testing.assert_close(next_values[inside], value_fn(seq.next_observations[inside]))
+
+
+@pytest.mark.parametrize("buffer_size,steps,n_envs", [(200, 120, 1), (40, 130, 2)])
+@pytest.mark.parametrize("bars", [(1.0, 1.0), (float("inf"), float("inf"))])
+def test_nstep_targets_equal_vtrace_with_unit_ratios(buffer_size, steps, n_envs, bars):
+    """The closed form (one bootstrap state per sequence) equals eq. 15 with all ratios 1 on replay sequences."""
+    from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence_values
+
+    seq = replay_sequences(buffer_size, steps, n_envs, rewards=True)
+    assert seq.terminations.any() and (seq.rewards != 0).any()
+
+    def value_fn(x):
+        return 3.0 + th.sin(x @ th.tensor([0.3, -1.7]))
+
+    values, next_values = sequence_values(value_fn, seq.observations, seq.next_observations, seq.mask)
+    expected = vtrace_targets(values, next_values, seq.rewards, seq.terminations, th.zeros_like(values), seq.mask, 0.9, *bars)
+    bootstrap = value_fn(bootstrap_observations(seq.next_observations, seq.mask))
+    got = nstep_targets(bootstrap, seq.rewards, seq.terminations, seq.mask, 0.9)
+    th.testing.assert_close(got, expected)
+    # A termination cuts the bootstrap: those targets are the plain discounted reward sums.
+    ended = seq.terminations[th.arange(len(got)), seq.mask.sum(dim=1).long() - 1].bool()
+    assert ended.any() and (~ended).any()
+    th.testing.assert_close(got[ended], (seq.mask * seq.rewards)[ended] @ 0.9 ** th.arange(5.0))
