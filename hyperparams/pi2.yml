@@ -19,3 +19,4 @@ InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
   gradient_steps: 500
+  buffer_size: 1500
