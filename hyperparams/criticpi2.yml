@@ -27,6 +27,9 @@ default: &default
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
+  # More exploration breaks the lean-and-drift habit (pole held at a constant tilt, cart
+  # accelerating into the rail): seeds 0-4 scored 1000 by 1,500 steps on 4 of 5 (0.1: 2 of 5).
+  exploration_noise: 0.5
 
 InvertedDoublePendulum-v5:
   <<: *default

@@ -2,6 +2,7 @@
 InvertedPendulum-v5:
   policy: "MlpPolicy"
   n_timesteps: 10000
+  exploration_noise: 0.5
   greedy: false
 
 InvertedDoublePendulum-v5:

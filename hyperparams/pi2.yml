@@ -14,6 +14,7 @@ default: &default
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
+  exploration_noise: 0.5
 
 InvertedDoublePendulum-v5:
   <<: *default
