@@ -104,32 +104,24 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         """:return: the number of stored steps per env."""
         return self.buffer_size if self.full else self.pos
 
-    def sample_sequences(
-        self, batch_size: int, n: int, env: VecNormalize | None = None, recent: int | None = None
-    ) -> SequenceSamples:
+    def sample_sequences(self, batch_size: int, n: int, env: VecNormalize | None = None) -> SequenceSamples:
         """
         Sample ``batch_size`` sequences of up to ``n`` consecutive steps of one env each.
 
         A sequence ends (mask 0 afterwards) after a termination or a time-limit truncation (the step
         itself stays in), and never runs past the newest stored step, so it never crosses the write
-        position into older data. Start indices are uniform over stored steps and envs, or over the
-        ``recent`` newest steps of each env.
+        position into older data. Start indices are uniform over stored steps and envs.
 
         :param batch_size: number of sequences
         :param n: maximum sequence length
         :param env: optional ``VecNormalize`` to normalise observations and rewards
-        :param recent: start only at the newest ``recent`` steps per env (None: anywhere)
         :return: the sequences
         """
         upper = self.size()
         if upper == 0:
             raise RuntimeError("Cannot sample from an empty replay buffer")
         rng = np.random if self.rng is None else self.rng
-        if recent is None or recent >= upper:
-            starts = rng.randint(0, upper, size=batch_size)  # (batch,)
-        else:
-            # k steps back from the write position, k in [1, recent]: the newest steps, across a wrap.
-            starts = (self.pos - rng.randint(1, recent + 1, size=batch_size)) % self.buffer_size  # (batch,)
+        starts = rng.randint(0, upper, size=batch_size)  # (batch,)
         env_inds = rng.randint(0, self.n_envs, size=batch_size)  # (batch,)
         offsets = np.arange(n)  # (n,)
         inds = (starts[:, None] + offsets[None, :]) % self.buffer_size  # (batch, n)

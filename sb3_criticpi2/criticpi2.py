@@ -68,9 +68,6 @@ class CriticPI2(OffPolicyAlgorithm):
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training
     :param vtrace_steps: length of the replay sequences used for V-trace targets
-    :param recent_window: critic and actor train on sequences that start in the newest
-        ``recent_window`` env steps per env (the values and expert actions of the current planner);
-        the model trains on all stored data. None: every network trains on all stored data
     :param rho_bar: truncation level of the V-trace importance weights
     :param c_bar: truncation level of the V-trace trace coefficients
     :param vtrace_target: target policy of V-trace: ``"actor"`` (the current actor, as in the paper) or
@@ -126,7 +123,6 @@ class CriticPI2(OffPolicyAlgorithm):
         actor_std: float = 0.1,
         exploration_noise: float = 0.1,
         vtrace_steps: int = 5,
-        recent_window: int | None = None,
         rho_bar: float = 1.0,
         c_bar: float = 1.0,
         vtrace_target: str = "behaviour",
@@ -186,7 +182,6 @@ class CriticPI2(OffPolicyAlgorithm):
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.vtrace_steps = vtrace_steps
-        self.recent_window = recent_window
         self.rho_bar = rho_bar
         self.c_bar = c_bar
         self.vtrace_target = vtrace_target
@@ -271,9 +266,6 @@ class CriticPI2(OffPolicyAlgorithm):
     def _setup_model(self) -> None:
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
-        window = self.recent_window
-        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
-            raise ValueError(f"recent_window must be None or an integer >= 1 (env steps per env), got {window!r}")
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
@@ -444,32 +436,19 @@ class CriticPI2(OffPolicyAlgorithm):
             logs.update(reward_loss=[], termination_loss=[])
 
         for _ in range(gradient_steps):
-            seq = self.replay_buffer.sample_sequences(
-                batch_size, self.vtrace_steps, env=self._vec_normalize_env, recent=self.recent_window
-            )
+            seq = self.replay_buffer.sample_sequences(batch_size, self.vtrace_steps, env=self._vec_normalize_env)
             obs = seq.observations.float()  # (B, n, obs_dim)
             next_obs = seq.next_observations.float()  # (B, n, obs_dim)
-            obs0 = obs[:, 0]  # (B, obs_dim)
+            obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)
             batch, n = seq.mask.shape
-            # The model learns from all stored transitions: a batch of its own when the critic's is recent.
-            model_seq = (
-                seq
-                if self.recent_window is None
-                else self.replay_buffer.sample_sequences(batch_size, 1, env=self._vec_normalize_env)
-            )
-            m_obs, m_act, m_next = (
-                model_seq.observations[:, 0].float(),
-                model_seq.actions[:, 0],
-                model_seq.next_observations[:, 0].float(),
-            )
 
             # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed.
-            dynamics_loss = policy.dynamics.loss(m_obs, m_act, m_next)
+            dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
             loss = dynamics_loss
             logs["dynamics_loss"].append(dynamics_loss.item())
             if policy.reward_model is not None:
                 reward_loss, termination_loss = policy.reward_model.loss(
-                    m_obs, m_act, m_next, model_seq.rewards[:, 0], model_seq.terminations[:, 0]
+                    obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
                 )
                 loss = loss + reward_loss + termination_loss
                 logs["reward_loss"].append(reward_loss.item())

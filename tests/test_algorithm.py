@@ -117,27 +117,6 @@ def test_bad_spaces_are_rejected_before_work():
         make_model(reward_model="magic")
 
 
-def test_recent_window_trains_critic_and_actor_on_new_steps_and_the_model_on_all(monkeypatch):
-    from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
-
-    with pytest.raises(ValueError, match="recent_window"):
-        make_model(recent_window=0)
-    calls = []
-    sample = CriticPI2ReplayBuffer.sample_sequences
-
-    def recording(self, batch_size, n, env=None, recent=None):
-        calls.append((n, recent))
-        return sample(self, batch_size, n, env, recent)
-
-    monkeypatch.setattr(CriticPI2ReplayBuffer, "sample_sequences", recording)
-    make_model(recent_window=40).learn(100)
-    # 5 updates after 100 steps (train_freq 50, learning_starts 50): a recent V-trace batch, a full model batch.
-    assert calls == [(3, 40), (1, None)] * 5
-    calls.clear()
-    make_model().learn(100)
-    assert calls == [(3, None)] * 5
-
-
 def test_learns_inverted_pendulum():
     """
     A fixed seed and a short budget: evaluated after every 250 steps of training (5 deterministic

@@ -67,24 +67,6 @@ def test_sequences_never_cross_the_write_position_after_wraparound():
     assert starts == set(range(14, 30)), "every stored step is a possible start, across the wrap"
 
 
-@pytest.mark.parametrize("size,steps,n_envs", [(100, 50, 1), (16, 30, 1), (16, 30, 2)])
-def test_recent_sequences_start_only_at_the_newest_steps(size, steps, n_envs):
-    """``recent=k`` starts sequences at the k newest steps of each env, across the wrap, all of them."""
-    buf = filled(size, n_envs, steps)
-    np.random.seed(0)
-    seq = buf.sample_sequences(3000, 3, recent=6)
-    obs, mask = seq.observations.numpy(), seq.mask.numpy()
-    assert set(obs[:, 0, 0].astype(int)) == set(range(steps - 6, steps))
-    assert set(obs[:, 0, 1].astype(int)) == set(range(n_envs))
-    for b in range(len(obs)):
-        valid = mask[b].astype(bool)
-        assert (np.diff(obs[b, valid, 0]) == 1).all() and obs[b, valid, 0].max() <= steps - 1
-    # A window larger than the data is the whole buffer.
-    np.random.seed(0)
-    every = buf.sample_sequences(3000, 1, recent=10_000).observations.numpy()[:, 0, 0]
-    assert set(every.astype(int)) == set(range(max(0, steps - size), steps))
-
-
 def test_sequences_with_two_envs_stay_in_their_env():
     buf = filled(50, 2, 40, dones={(5, 1)}, timeouts={(8, 0)})
     obs, mask, _, _ = sequences(buf)
