@@ -104,17 +104,28 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         """:return: the number of stored steps per env."""
         return self.buffer_size if self.full else self.pos
 
-    def sample_sequences(self, batch_size: int, n: int, env: VecNormalize | None = None) -> SequenceSamples:
+    def sample_sequences(
+        self,
+        batch_size: int,
+        n: int,
+        env: VecNormalize | None = None,
+        recent: int | None = None,
+        recent_fraction: float = 0.0,
+    ) -> SequenceSamples:
         """
         Sample ``batch_size`` sequences of up to ``n`` consecutive steps of one env each.
 
         A sequence ends (mask 0 afterwards) after a termination or a time-limit truncation (the step
         itself stays in), and never runs past the newest stored step, so it never crosses the write
-        position into older data. Start indices are uniform over stored steps and envs.
+        position into older data. Start indices are uniform over stored steps and envs; with
+        ``recent``, the first ``round(recent_fraction * batch_size)`` of them are uniform over the
+        ``recent`` newest steps of each env instead.
 
         :param batch_size: number of sequences
         :param n: maximum sequence length
         :param env: optional ``VecNormalize`` to normalise observations and rewards
+        :param recent: size of the window of newest steps per env (None: no window)
+        :param recent_fraction: share of the sequences that start in that window
         :return: the sequences
         """
         upper = self.size()
@@ -122,6 +133,10 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
             raise RuntimeError("Cannot sample from an empty replay buffer")
         rng = np.random if self.rng is None else self.rng
         starts = rng.randint(0, upper, size=batch_size)  # (batch,)
+        if recent is not None and recent < upper:
+            n_recent = round(recent_fraction * batch_size)
+            # k steps back from the write position, k in [1, recent]: the newest steps, across a wrap.
+            starts[:n_recent] = (self.pos - rng.randint(1, recent + 1, size=n_recent)) % self.buffer_size
         env_inds = rng.randint(0, self.n_envs, size=batch_size)  # (batch,)
         offsets = np.arange(n)  # (n,)
         inds = (starts[:, None] + offsets[None, :]) % self.buffer_size  # (batch, n)

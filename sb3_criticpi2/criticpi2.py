@@ -68,6 +68,10 @@ class CriticPI2(OffPolicyAlgorithm):
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training
     :param vtrace_steps: length of the replay sequences used for V-trace targets
+    :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
+        newest ``recent_window`` env steps per env, so the critic values the current planner rather
+        than the mixture of all past policies, while the rest keeps older data in view. None: off
+    :param recent_fraction: share of each batch drawn from the ``recent_window`` newest steps
     :param rho_bar: truncation level of the V-trace importance weights
     :param c_bar: truncation level of the V-trace trace coefficients
     :param vtrace_target: target policy of V-trace: ``"actor"`` (the current actor, as in the paper) or
@@ -123,6 +127,8 @@ class CriticPI2(OffPolicyAlgorithm):
         actor_std: float = 0.1,
         exploration_noise: float = 0.1,
         vtrace_steps: int = 5,
+        recent_window: int | None = None,
+        recent_fraction: float = 0.5,
         rho_bar: float = 1.0,
         c_bar: float = 1.0,
         vtrace_target: str = "behaviour",
@@ -182,6 +188,8 @@ class CriticPI2(OffPolicyAlgorithm):
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.vtrace_steps = vtrace_steps
+        self.recent_window = recent_window
+        self.recent_fraction = recent_fraction
         self.rho_bar = rho_bar
         self.c_bar = c_bar
         self.vtrace_target = vtrace_target
@@ -266,6 +274,11 @@ class CriticPI2(OffPolicyAlgorithm):
     def _setup_model(self) -> None:
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
+        window = self.recent_window
+        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
+            raise ValueError(f"recent_window must be None or an integer >= 1 (env steps per env), got {window!r}")
+        if not 0.0 <= self.recent_fraction <= 1.0:
+            raise ValueError(f"recent_fraction must be in [0, 1], got {self.recent_fraction!r}")
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
@@ -436,7 +449,9 @@ class CriticPI2(OffPolicyAlgorithm):
             logs.update(reward_loss=[], termination_loss=[])
 
         for _ in range(gradient_steps):
-            seq = self.replay_buffer.sample_sequences(batch_size, self.vtrace_steps, env=self._vec_normalize_env)
+            seq = self.replay_buffer.sample_sequences(
+                batch_size, self.vtrace_steps, self._vec_normalize_env, self.recent_window, self.recent_fraction
+            )
             obs = seq.observations.float()  # (B, n, obs_dim)
             next_obs = seq.next_observations.float()  # (B, n, obs_dim)
             obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)

@@ -117,6 +117,26 @@ def test_bad_spaces_are_rejected_before_work():
         make_model(reward_model="magic")
 
 
+def test_recent_window_reaches_the_sampler_and_bad_values_fail(monkeypatch):
+    from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
+
+    with pytest.raises(ValueError, match="recent_window"):
+        make_model(recent_window=0)
+    with pytest.raises(ValueError, match="recent_fraction"):
+        make_model(recent_window=10, recent_fraction=1.5)
+    calls = []
+    sample = CriticPI2ReplayBuffer.sample_sequences
+
+    def recording(self, *args):
+        calls.append(args[1:])
+        return sample(self, *args)
+
+    monkeypatch.setattr(CriticPI2ReplayBuffer, "sample_sequences", recording)
+    make_model(recent_window=40, recent_fraction=0.25).learn(100)
+    # 5 updates after 100 steps (train_freq 50, learning_starts 50), each one batch of 3-step sequences.
+    assert calls == [(3, None, 40, 0.25)] * 5
+
+
 def test_learns_inverted_pendulum():
     """
     A fixed seed and a short budget: evaluated after every 250 steps of training (5 deterministic

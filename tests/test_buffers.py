@@ -67,6 +67,27 @@ def test_sequences_never_cross_the_write_position_after_wraparound():
     assert starts == set(range(14, 30)), "every stored step is a possible start, across the wrap"
 
 
+@pytest.mark.parametrize("size,steps,n_envs", [(100, 50, 1), (16, 30, 1), (16, 30, 2)])
+def test_a_share_of_the_sequences_starts_at_the_newest_steps(size, steps, n_envs):
+    """``recent=k, recent_fraction=f``: the first f of the batch starts at the k newest steps of each env
+    (across the wrap), the rest anywhere; a window as large as the data changes nothing."""
+    buf = filled(size, n_envs, steps)
+    oldest = max(0, steps - size)
+    np.random.seed(0)
+    seq = buf.sample_sequences(4000, 3, recent=6, recent_fraction=0.25)
+    obs, mask = seq.observations.numpy(), seq.mask.numpy()
+    assert set(obs[:1000, 0, 0].astype(int)) == set(range(steps - 6, steps))
+    assert set(obs[1000:, 0, 0].astype(int)) == set(range(oldest, steps))
+    assert set(obs[:1000, 0, 1].astype(int)) == set(range(n_envs))
+    for b in range(len(obs)):
+        valid = mask[b].astype(bool)
+        assert (np.diff(obs[b, valid, 0]) == 1).all() and obs[b, valid, 0].max() <= steps - 1
+    np.random.seed(0)
+    plain = buf.sample_sequences(100, 3).observations
+    np.random.seed(0)
+    assert (buf.sample_sequences(100, 3, recent=10_000, recent_fraction=1.0).observations == plain).all()
+
+
 def test_sequences_with_two_envs_stay_in_their_env():
     buf = filled(50, 2, 40, dones={(5, 1)}, timeouts={(8, 0)})
     obs, mask, _, _ = sequences(buf)
