@@ -36,6 +36,3 @@ InvertedDoublePendulum-v5:
   n_timesteps: 20000
   # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
   gradient_steps: 500
-  # Learn from the newest 1,500 steps only: the critic then values the current planner, not the
-  # mixture of every policy so far (seeds 0-4 reached >= 9,300 by 2,500-4,000 steps; with 1M: none by 5,000).
-  buffer_size: 1500

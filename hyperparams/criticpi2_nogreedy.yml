@@ -9,5 +9,4 @@ InvertedDoublePendulum-v5:
   policy: "MlpPolicy"
   n_timesteps: 20000
   gradient_steps: 500
-  buffer_size: 1500
   greedy: false

@@ -20,4 +20,3 @@ InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
   gradient_steps: 500
-  buffer_size: 1500
