@@ -36,3 +36,6 @@ InvertedDoublePendulum-v5:
   n_timesteps: 20000
   # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
   gradient_steps: 500
+  # Half of every batch from the newest 1,500 steps: the critic values the current planner more
+  # than the mixture of all past policies (README design notes: 3 of 5 seeds >= 9,300 by 5k, 1M: 1).
+  recent_window: 1500

@@ -9,4 +9,5 @@ InvertedDoublePendulum-v5:
   policy: "MlpPolicy"
   n_timesteps: 20000
   gradient_steps: 500
+  recent_window: 1500
   train_actor: false

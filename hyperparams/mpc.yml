@@ -21,3 +21,4 @@ InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
   gradient_steps: 500
+  recent_window: 1500
