@@ -28,8 +28,11 @@ InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
   # More exploration breaks the lean-and-drift habit (pole held at a constant tilt, cart
-  # accelerating into the rail): seeds 0-4 scored 1000 by 1,500 steps on 4 of 5 (0.1: 2 of 5).
+  # accelerating into the rail): seeds 0-4 scored 1000 by 1,500 steps on 4 and 3 of 5 in two runs (0.1: 2 of 5).
   exploration_noise: 0.5
+  # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
+  # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
+  recent_window: 500
 
 InvertedDoublePendulum-v5:
   <<: *default

@@ -3,6 +3,7 @@ InvertedPendulum-v5:
   policy: "MlpPolicy"
   n_timesteps: 10000
   exploration_noise: 0.5
+  recent_window: 500
   greedy: false
 
 InvertedDoublePendulum-v5:

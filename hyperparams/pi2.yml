@@ -15,6 +15,7 @@ InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
   exploration_noise: 0.5
+  recent_window: 500
 
 InvertedDoublePendulum-v5:
   <<: *default
