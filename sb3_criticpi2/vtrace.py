@@ -55,6 +55,11 @@ def vtrace_targets(
         return values[:, 0] + (discounts * trace * deltas).sum(dim=1)
 
 
+def _last_steps(mask: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """:return: row indices and the index of each sequence's last step (``mask`` is a prefix of ones), (batch,) each."""
+    return th.arange(mask.shape[0], device=mask.device), mask.sum(dim=1).long() - 1
+
+
 def sequence_values(
     value_fn: Callable[[th.Tensor], th.Tensor], observations: th.Tensor, next_observations: th.Tensor, mask: th.Tensor
 ) -> tuple[th.Tensor, th.Tensor]:
@@ -74,8 +79,7 @@ def sequence_values(
     :return: values and next values, each (batch, n)
     """
     batch, n, obs_dim = observations.shape
-    rows = th.arange(batch, device=observations.device)
-    last = mask.sum(dim=1).long() - 1  # (batch,) index of each sequence's last step
+    rows, last = _last_steps(mask)  # (batch,) each
     states = th.cat([observations.reshape(batch * n, obs_dim), next_observations[rows, last]])  # (batch*(n+1), obs)
     out = value_fn(states)
     values = out[: batch * n].view(batch, n)  # (batch, n)
@@ -92,8 +96,8 @@ def bootstrap_observations(next_observations: th.Tensor, mask: th.Tensor) -> th.
     :param mask: 1 for steps of the sequence, a prefix of ones per row, shape (batch, n)
     :return: shape (batch, obs_dim)
     """
-    last = mask.sum(dim=1).long() - 1  # (batch,)
-    return next_observations[th.arange(next_observations.shape[0], device=mask.device), last]
+    rows, last = _last_steps(mask)  # (batch,) each
+    return next_observations[rows, last]
 
 
 def nstep_targets(
@@ -120,7 +124,6 @@ def nstep_targets(
     with th.no_grad():
         n = rewards.shape[1]
         discounts = gamma ** th.arange(n + 1, dtype=rewards.dtype, device=rewards.device)  # (n+1,)
-        length = mask.sum(dim=1).long()  # (batch,) L
-        rows = th.arange(rewards.shape[0], device=rewards.device)
-        alive = 1.0 - terminations[rows, length - 1]  # (batch,) no bootstrap after a termination
-        return (mask * rewards) @ discounts[:n] + discounts[length] * alive * bootstrap_values
+        rows, last = _last_steps(mask)  # (batch,) each; the sequence has L = last + 1 steps
+        alive = 1.0 - terminations[rows, last]  # (batch,) no bootstrap after a termination
+        return (mask * rewards) @ discounts[:n] + discounts[last + 1] * alive * bootstrap_values
