@@ -50,12 +50,13 @@ class CriticPI2(OffPolicyAlgorithm):
     :param gamma: discount factor of the critic and of the imagined trajectories
     :param train_freq: update the networks every ``train_freq`` steps (or ``(n, "episode")``)
     :param gradient_steps: updates after each ``train_freq`` (-1: as many as env steps collected)
-    :param n_samples: K, planner candidates per env and iteration
+    :param n_samples: K, planner candidates per env in the first iteration
     :param n_iterations: M, PI2 iterations per env step
     :param horizon: n, imagined steps before bootstrapping with V (eq. 13)
     :param temperature: lambda of the path-integral weights (eq. 7)
     :param init_std: sampling std of the first PI2 iteration, in the normalised action box
     :param std_decay: factor applied to the sampling std after each iteration
+    :param sample_decay: factor applied to the number of candidates after each iteration (at least 2 are kept)
     :param greedy: execute the best candidate seen instead of the final PI2 mean
     :param use_critic: score with the n-step TD return + V; False: Monte Carlo over the horizon (ablation;
         the critic is then not trained either)
@@ -119,6 +120,7 @@ class CriticPI2(OffPolicyAlgorithm):
         temperature: float = 0.1,
         init_std: float = 0.5,
         std_decay: float = 0.5,
+        sample_decay: float = 1.0,
         greedy: bool = True,
         use_critic: bool = True,
         open_loop: bool = False,
@@ -180,6 +182,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.temperature = temperature
         self.init_std = init_std
         self.std_decay = std_decay
+        self.sample_decay = sample_decay
         self.greedy = greedy
         self.use_critic = use_critic
         self.open_loop = open_loop
@@ -213,6 +216,7 @@ class CriticPI2(OffPolicyAlgorithm):
             temperature=self.temperature,
             init_std=self.init_std,
             std_decay=self.std_decay,
+            sample_decay=self.sample_decay,
             greedy=self.greedy,
             use_critic=self.use_critic,
             open_loop=self.open_loop,

@@ -27,12 +27,15 @@ class PlannerConfig:
     """
     Settings of the planner.
 
-    :param n_samples: K, candidates per env and iteration (the current mean is always one of them)
+    :param n_samples: K, candidates per env in the first iteration (the current mean is always one of them)
     :param n_iterations: M, PI2 iterations per env step
     :param horizon: imagined steps: ``n`` of the n-step TD score, or ``H`` of Monte Carlo scoring
     :param temperature: lambda of the path-integral weights ``softmax(-S / lambda)`` (eq. 7)
     :param init_std: sampling std of the first iteration, in the normalised action box [-1, 1]
     :param std_decay: factor applied to the std after each iteration
+    :param sample_decay: factor applied to the number of candidates after each iteration,
+        ``K_m = max(2, round(K * sample_decay^m))``: with ``sample_decay = std_decay`` the candidates
+        keep their density per unit of a one-dimensional action as the search interval shrinks
     :param greedy: return the best candidate seen over all iterations instead of the final mean
     :param use_critic: bootstrap the score with ``V`` after ``horizon`` steps (eq. 13); else Monte Carlo (eq. 14)
     :param open_loop: perturb and optimise the whole action sequence (PI2); else only the first
@@ -46,6 +49,7 @@ class PlannerConfig:
     temperature: float = 0.1
     init_std: float = 0.5
     std_decay: float = 0.5
+    sample_decay: float = 1.0
     greedy: bool = True
     use_critic: bool = True
     open_loop: bool = False
@@ -60,8 +64,18 @@ class PlannerConfig:
             raise ValueError(f"PlannerConfig.temperature must be > 0, got {self.temperature!r}")
         if not self.init_std >= 0 or not self.std_decay > 0:
             raise ValueError(f"PlannerConfig needs init_std >= 0 and std_decay > 0, got {self.init_std}, {self.std_decay}")
+        if not 0 < self.sample_decay <= 1:
+            raise ValueError(f"PlannerConfig.sample_decay must be in (0, 1], got {self.sample_decay!r}")
         if self.sampling not in ("gaussian", "uniform"):
             raise ValueError(f"PlannerConfig.sampling must be 'gaussian' or 'uniform', got {self.sampling!r}")
+
+
+    @property
+    def samples_per_iteration(self) -> tuple[int, ...]:
+        """:return: ``K_m`` of every iteration (never below 2 nor above ``n_samples``)."""
+        return tuple(
+            min(self.n_samples, max(2, round(self.n_samples * self.sample_decay**m))) for m in range(self.n_iterations)
+        )
 
 
 class PlanResult(NamedTuple):
@@ -93,6 +107,15 @@ def pi2_weights(costs: th.Tensor, temperature: float) -> th.Tensor:
 def _discounts(gamma: float, horizon: int, dtype: th.dtype, device: th.device) -> th.Tensor:
     """:return: ``(1, gamma, ..., gamma^(H-1))``, (H,), made once per setting."""
     return th.tensor([gamma**j for j in range(horizon)], dtype=dtype, device=device)
+
+
+@functools.lru_cache(maxsize=64)
+def _mean_columns(samples_per_iteration: tuple[int, ...], dtype: th.dtype, device: th.device) -> th.Tensor:
+    """:return: 1 at the columns of the concatenated candidates that hold an iteration's mean, (sum_m K_m,)."""
+    flags = th.zeros(sum(samples_per_iteration), dtype=dtype, device=device)
+    starts = [sum(samples_per_iteration[:m]) for m in range(len(samples_per_iteration))]
+    flags[starts] = 1.0
+    return flags
 
 
 def imagine_returns(
@@ -177,12 +200,14 @@ def plan(
     :param init_mean: starting mean of the sequence, (B, P, act_dim); default: the actor's action
         for the first step (and zeros for the rest of an open-loop sequence)
     :param noise: pre-drawn standard sampling noise, (M, B, K, P, act_dim) (standard normal, or uniform
-        on [0, 1) for uniform sampling); default: drawn from ``generator``
+        on [0, 1) for uniform sampling); iteration ``m`` uses its first ``K_m`` candidates (see
+        ``sample_decay``); default: drawn from ``generator``
     :return: expert actions and statistics
     """
     batch = obs.shape[0]
     n_planned = config.horizon if config.open_loop else 1
     n_samples = config.n_samples
+    samples_per_iteration = config.samples_per_iteration  # K_m
     if init_mean is None:
         first = actor(obs)  # (B, A)
         mean = first.new_zeros(batch, n_planned, first.shape[-1])  # (B, P, A)
@@ -192,7 +217,7 @@ def plan(
     act_dim = mean.shape[-1]
     value = value_fn if config.use_critic else None
 
-    scores_seen, actions_seen = [], []  # per iteration: (B, K) scores and (B, K, A) first actions
+    scores_seen, actions_seen = [], []  # per iteration: (B, K_m) scores and (B, K_m, A) first actions
     std = config.init_std
     shape = (config.n_iterations, batch, n_samples, n_planned, act_dim)
     if noise is None:
@@ -204,21 +229,22 @@ def plan(
         noise = noise.clone()  # the caller's tensor stays as it was
     if config.sampling != "uniform":
         noise[:, :, 0] = 0.0  # eq. 5: the current mean is always a candidate (it lies in the box)
-    for m in range(config.n_iterations):
+    for m, k_m in enumerate(samples_per_iteration):
+        noise_m = noise[m] if k_m == n_samples else noise[m, :, :k_m]  # (B, K_m, P, A)
         if config.sampling == "uniform":
-            candidates = noise[m] * 2.0 - 1.0  # (B, K, P, A)
+            candidates = noise_m * 2.0 - 1.0  # (B, K_m, P, A)
         else:
-            candidates = th.add(mean.unsqueeze(1), noise[m], alpha=std).clamp_(-1.0, 1.0)  # (B, K, P, A)
-        returns = imagine_returns(obs, candidates, actor, dynamics, outcome_fn, value, config.horizon, gamma)  # (B, K)
+            candidates = th.add(mean.unsqueeze(1), noise_m, alpha=std).clamp_(-1.0, 1.0)  # (B, K_m, P, A)
+        returns = imagine_returns(obs, candidates, actor, dynamics, outcome_fn, value, config.horizon, gamma)  # (B, K_m)
         keep = None
         if not bool(th.isfinite(returns).all()):
             # A model that diverged must not poison the update: non-finite scores get the lowest finite
             # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
-            finite = th.isfinite(returns)  # (B, K)
+            finite = th.isfinite(returns)  # (B, K_m)
             floor = th.where(finite, returns, th.full_like(returns, th.inf)).min(dim=1, keepdim=True).values
             floor = th.where(th.isfinite(floor), floor, th.zeros_like(floor))
             returns = th.where(finite, returns, floor.expand_as(returns))
-            keep = finite | ~finite.any(dim=1, keepdim=True)  # (B, K)
+            keep = finite | ~finite.any(dim=1, keepdim=True)  # (B, K_m)
         rank_score = returns if keep is None else th.where(keep, returns, th.full_like(returns, -th.inf))
 
         if config.greedy:
@@ -226,21 +252,21 @@ def plan(
             actions_seen.append(candidates[:, :, 0])
 
         # Path-integral update of the mean (eqs. 6-9), cost C = -R.
-        weights = pi2_weights(-returns, config.temperature)  # (B, K)
+        weights = pi2_weights(-returns, config.temperature)  # (B, K_m)
         if keep is not None:
             weights = weights * keep
             weights = weights / weights.sum(dim=1, keepdim=True)
-        mean = (weights.view(batch, n_samples, 1, 1) * candidates).sum(dim=1)  # (B, P, A)
+        mean = (weights.view(batch, k_m, 1, 1) * candidates).sum(dim=1)  # (B, P, A)
         std *= config.std_decay
 
     if config.greedy:
         # Greedy keep-best: the best candidate over all iterations (the earliest one on ties).
-        best_score, best = th.cat(scores_seen, dim=1).max(dim=1)  # (B,), (B,) index into M*K
+        best_score, best = th.cat(scores_seen, dim=1).max(dim=1)  # (B,), (B,) index into sum_m K_m
         best_action = th.cat(actions_seen, dim=1)[th.arange(batch, device=obs.device), best]  # (B, A)
         if config.sampling == "uniform":  # no mean candidate: every pick counts as a switch
             switched = th.ones_like(best_score)
         else:
-            switched = (best % n_samples != 0).to(obs.dtype)
+            switched = 1.0 - _mean_columns(samples_per_iteration, obs.dtype, obs.device)[best]
         return PlanResult(best_action, best_score, switched)
     weighted_score = (weights * returns).sum(dim=1)  # (B,) the last iteration's
     return PlanResult(mean[:, 0], weighted_score, th.zeros(batch, dtype=obs.dtype, device=obs.device))

@@ -1,7 +1,7 @@
 import pytest
 import torch as th
 
-from sb3_criticpi2.planner import PlannerConfig, imagine_returns, pi2_weights, plan
+from sb3_criticpi2.planner import PlannerConfig, _mean_columns, imagine_returns, pi2_weights, plan
 
 TARGET = 0.6
 
@@ -127,6 +127,10 @@ def test_bad_config_is_rejected():
         PlannerConfig(n_samples=0)
     with pytest.raises(ValueError, match="temperature"):
         PlannerConfig(temperature=0.0)
+    with pytest.raises(ValueError, match="sample_decay"):
+        PlannerConfig(sample_decay=0.0)
+    with pytest.raises(ValueError, match="sample_decay"):
+        PlannerConfig(sample_decay=1.5)
 
 
 def test_non_finite_scores_never_win_and_never_poison_the_mean():
@@ -142,3 +146,38 @@ def test_non_finite_scores_never_win_and_never_poison_the_mean():
         result = plan(obs, actor, dynamics, nan_for_negative_actions, value, config, 0.99, th.Generator().manual_seed(0))
         assert th.isfinite(result.action).all() and th.isfinite(result.score).all()
         assert (result.action >= 0).all()
+
+
+def test_sample_decay_scores_the_first_k_m_candidates_of_each_iteration():
+    assert PlannerConfig(n_samples=32, n_iterations=3, sample_decay=0.5).samples_per_iteration == (32, 16, 8)
+    assert PlannerConfig(n_samples=4, n_iterations=4, sample_decay=0.1).samples_per_iteration == (4, 2, 2, 2)
+    assert PlannerConfig(n_samples=1, n_iterations=2, sample_decay=0.5).samples_per_iteration == (1, 1)
+    assert _mean_columns((32, 16, 8), th.float32, th.device("cpu")).nonzero().flatten().tolist() == [0, 32, 48]
+
+    actor, dynamics, reward, value = toy_problem()
+    seen_actions, seen_rewards = [], []
+
+    def recording_reward(s, a, s2):
+        r = reward(s, a, s2)
+        seen_actions.append(a.clone())
+        seen_rewards.append(r.clone())
+        return r
+
+    config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, sample_decay=0.5, temperature=1.0)
+    obs = th.tensor([[0.1]])
+    noise = th.randn(3, 1, 32, 1, 1, generator=th.Generator().manual_seed(5))
+    result = plan(obs, actor, dynamics, never_ends(recording_reward), value, config, 0.99, th.Generator(), noise=noise)
+    assert [a.shape[0] for a in seen_actions] == [32, 16, 8]
+    actions, rewards = th.cat(seen_actions), th.cat(seen_rewards)
+    best = int(rewards.argmax())
+    assert th.allclose(result.action[0], actions[best])
+    assert result.greedy_switched.item() == float(best not in (0, 32, 48))
+    # Noise past K_m is never used: NaN there changes nothing.
+    spoiled = noise.clone()
+    spoiled[1, :, 16:] = th.nan
+    spoiled[2, :, 8:] = th.nan
+    again = plan(obs, actor, dynamics, never_ends(reward), value, config, 0.99, th.Generator(), noise=spoiled)
+    assert th.equal(again.action, result.action) and th.equal(again.score, result.score)
+    # At the optimum the first mean wins: no switch.
+    at_optimum = plan(th.tensor([[TARGET]]), actor, dynamics, never_ends(reward), value, config, 0.99, th.Generator(), noise=noise)
+    assert at_optimum.greedy_switched.item() == 0.0 and at_optimum.action.item() == 0.0

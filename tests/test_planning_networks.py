@@ -12,6 +12,9 @@ from sb3_criticpi2.policies import CriticPI2Policy
         (1, [32, 32], th.nn.SiLU),
         (3, [16], th.nn.ReLU),
         (2, [8, 8, 8], th.nn.Tanh),
+        (1, [16, 16], th.nn.ELU),
+        (1, [16, 16], th.nn.LeakyReLU),
+        (1, [16, 16], th.nn.GELU),
         (1, dict(dynamics=[32, 32], actor=[8], critic=[16, 4]), th.nn.SiLU),
     ],
 )
