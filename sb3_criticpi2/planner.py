@@ -69,7 +69,6 @@ class PlannerConfig:
         if self.sampling not in ("gaussian", "uniform"):
             raise ValueError(f"PlannerConfig.sampling must be 'gaussian' or 'uniform', got {self.sampling!r}")
 
-
     @property
     def samples_per_iteration(self) -> tuple[int, ...]:
         """:return: ``K_m`` of every iteration (never below 2 nor above ``n_samples``)."""

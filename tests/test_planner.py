@@ -179,6 +179,6 @@ def test_sample_decay_scores_the_first_k_m_candidates_of_each_iteration():
     again = plan(obs, actor, dynamics, never_ends(reward), value, config, 0.99, th.Generator(), noise=spoiled)
     assert th.equal(again.action, result.action) and th.equal(again.score, result.score)
     # At the optimum the first mean wins: no switch.
-    upright = th.tensor([[TARGET]])
-    at_optimum = plan(upright, actor, dynamics, never_ends(reward), value, config, 0.99, th.Generator(), noise=noise)
+    optimal_start = th.tensor([[TARGET]])
+    at_optimum = plan(optimal_start, actor, dynamics, never_ends(reward), value, config, 0.99, th.Generator(), noise=noise)
     assert at_optimum.greedy_switched.item() == 0.0 and at_optimum.action.item() == 0.0
