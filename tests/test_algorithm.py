@@ -289,3 +289,16 @@ def test_a_feature_constant_in_observations_cannot_blow_up_imagination():
     assert (normalizer(deviated) - normalizer(obs)).abs().max() < 1.0
     # Informative features keep their own spread.
     th.testing.assert_close(normalizer.std[:8], th.as_tensor(buf.observations[:size, 0, :8]).float().std(0, unbiased=False))
+
+
+def test_target_critic_follows_the_critic_by_polyak_averaging():
+    model = make_model(tau=0.3, gradient_steps=1)
+    model.learn(50)  # learning starts: no update yet
+    model._setup_learn(100, None)
+    target_before = [p.clone() for p in model.policy.critic_target.parameters()]
+    model.train(gradient_steps=1, batch_size=8)
+    for before, critic, target in zip(
+        target_before, model.policy.critic.parameters(), model.policy.critic_target.parameters(), strict=True
+    ):
+        th.testing.assert_close(target, 0.7 * before + 0.3 * critic)
+        assert not target.requires_grad or target.grad is None
