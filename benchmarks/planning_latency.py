@@ -55,7 +55,7 @@ def planner_macs(model: CriticPI2) -> int:
     per_candidate = config.horizon * macs(policy.dynamics.net) + (config.horizon - n_planned) * macs(policy.actor.net)
     if config.use_critic:
         per_candidate += macs(policy.critic.net)
-    return config.n_iterations * config.n_samples * per_candidate + macs(policy.actor.net)
+    return sum(config.samples_per_iteration) * per_candidate + macs(policy.actor.net)
 
 
 def main() -> None:

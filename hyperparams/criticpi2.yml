@@ -17,6 +17,9 @@ default: &default
   temperature: 0.1
   init_std: 0.5
   std_decay: 0.5
+  # K_m = 32, 16, 8 candidates in iterations 1-3 (the std halves each time): 0.56x the network
+  # FLOPs of 32, 32, 32. InvertedDoublePendulum-v5 learned as well (README, planning cost).
+  sample_decay: 0.5
   actor_std: 0.1
   exploration_noise: 0.1
   vtrace_steps: 5
@@ -33,6 +36,9 @@ InvertedPendulum-v5:
   # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
   # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
   recent_window: 500
+  # 32 candidates in every iteration: with 32, 16, 8 seeds 0-4 reached 1000 within 1,500 steps on 2 of
+  # 5 and held it at 10k on 3 (README, planning cost).
+  sample_decay: 1.0
 
 InvertedDoublePendulum-v5:
   <<: *default

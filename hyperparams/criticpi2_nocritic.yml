@@ -4,6 +4,7 @@ InvertedPendulum-v5:
   n_timesteps: 10000
   exploration_noise: 0.5
   recent_window: 500
+  sample_decay: 1.0
   use_critic: false
 
 InvertedDoublePendulum-v5:

@@ -10,12 +10,14 @@ default: &default
   open_loop: true
   n_samples: 32
   n_iterations: 3
+  sample_decay: 0.5
 
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
   exploration_noise: 0.5
   recent_window: 500
+  sample_decay: 1.0
 
 InvertedDoublePendulum-v5:
   <<: *default

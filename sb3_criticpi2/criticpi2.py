@@ -56,7 +56,9 @@ class CriticPI2(OffPolicyAlgorithm):
     :param temperature: lambda of the path-integral weights (eq. 7)
     :param init_std: sampling std of the first PI2 iteration, in the normalised action box
     :param std_decay: factor applied to the sampling std after each iteration
-    :param sample_decay: factor applied to the number of candidates after each iteration (at least 2 are kept)
+    :param sample_decay: factor applied to the number of candidates after each iteration (at least 2 are kept):
+        the default 0.5 with ``std_decay=0.5`` scores 32, 16, 8 candidates, the same density per unit of a
+        one-dimensional action as the interval shrinks (1.0: K every iteration)
     :param greedy: execute the best candidate seen instead of the final PI2 mean
     :param use_critic: score with the n-step TD return + V; False: Monte Carlo over the horizon (ablation;
         the critic is then not trained either)
@@ -120,7 +122,7 @@ class CriticPI2(OffPolicyAlgorithm):
         temperature: float = 0.1,
         init_std: float = 0.5,
         std_decay: float = 0.5,
-        sample_decay: float = 1.0,
+        sample_decay: float = 0.5,
         greedy: bool = True,
         use_critic: bool = True,
         open_loop: bool = False,

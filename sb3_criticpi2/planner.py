@@ -49,7 +49,7 @@ class PlannerConfig:
     temperature: float = 0.1
     init_std: float = 0.5
     std_decay: float = 0.5
-    sample_decay: float = 1.0
+    sample_decay: float = 0.5
     greedy: bool = True
     use_critic: bool = True
     open_loop: bool = False
@@ -249,6 +249,8 @@ def plan(
         if config.greedy:
             scores_seen.append(rank_score)
             actions_seen.append(candidates[:, :, 0])
+            if m == config.n_iterations - 1:
+                break  # the last mean would only feed another iteration: greedy returns the best seen
 
         # Path-integral update of the mean (eqs. 6-9), cost C = -R.
         weights = pi2_weights(-returns, config.temperature)  # (B, K_m)
