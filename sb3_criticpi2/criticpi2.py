@@ -17,7 +17,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import obs_as_tensor
+from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
@@ -525,9 +525,7 @@ class CriticPI2(OffPolicyAlgorithm):
             loss.backward()
             policy.optimizer.step()
             if self.use_critic:
-                # Polyak averaging as SB3's ``polyak_update``, in one fused op (19 instead of 100 us).
-                with th.no_grad():
-                    th._foreach_lerp_(list(policy.critic_target.parameters()), list(policy.critic.parameters()), self.tau)
+                polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
