@@ -34,7 +34,7 @@ class PlannerConfig:
     :param init_std: sampling std of the first iteration, in the normalised action box [-1, 1]
     :param std_decay: factor applied to the std after each iteration
     :param sample_decay: factor applied to the number of candidates after each iteration,
-        ``K_m = max(2, round(K * sample_decay^m))``: with ``sample_decay = std_decay`` the candidates
+        ``K_m = min(K, max(2, round(K * sample_decay^m)))``: with ``sample_decay = std_decay`` the candidates
         keep their density per unit of a one-dimensional action as the search interval shrinks
     :param greedy: return the best candidate seen over all iterations instead of the final mean
     :param use_critic: bootstrap the score with ``V`` after ``horizon`` steps (eq. 13); else Monte Carlo (eq. 14)
