@@ -1,6 +1,7 @@
 """Critic PI2 (Fan, Ba, Guo, Hao): PI2 planning through a learned model, scored by a learned critic."""
 
 import io
+import math
 import os
 import pathlib
 import time
@@ -75,6 +76,8 @@ class CriticPI2(OffPolicyAlgorithm):
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
         than the mixture of all past policies, while the rest keeps older data in view. None: off
     :param recent_fraction: share of each batch drawn from the ``recent_window`` newest steps
+    :param recent_growth: the window grows with the data: it spans
+        ``max(recent_window, ceil(recent_growth * stored steps))`` newest steps (0: fixed size)
     :param rho_bar: truncation level of the V-trace importance weights
     :param c_bar: truncation level of the V-trace trace coefficients
     :param vtrace_target: target policy of V-trace: ``"actor"`` (the current actor, as in the paper) or
@@ -133,6 +136,7 @@ class CriticPI2(OffPolicyAlgorithm):
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float = 0.5,
+        recent_growth: float = 0.0,
         rho_bar: float = 1.0,
         c_bar: float = 1.0,
         vtrace_target: str = "behaviour",
@@ -195,6 +199,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.vtrace_steps = vtrace_steps
         self.recent_window = recent_window
         self.recent_fraction = recent_fraction
+        self.recent_growth = recent_growth
         self.rho_bar = rho_bar
         self.c_bar = c_bar
         self.vtrace_target = vtrace_target
@@ -285,6 +290,8 @@ class CriticPI2(OffPolicyAlgorithm):
             raise ValueError(f"recent_window must be None or an integer >= 1 (env steps per env), got {window!r}")
         if not 0.0 <= self.recent_fraction <= 1.0:
             raise ValueError(f"recent_fraction must be in [0, 1], got {self.recent_fraction!r}")
+        if not 0.0 <= self.recent_growth <= 1.0:
+            raise ValueError(f"recent_growth must be in [0, 1], got {self.recent_growth!r}")
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
@@ -454,9 +461,12 @@ class CriticPI2(OffPolicyAlgorithm):
         if policy.reward_model is not None:
             logs.update(reward_loss=[], termination_loss=[])
 
+        window = self.recent_window
+        if window is not None and self.recent_growth > 0:
+            window = max(window, math.ceil(self.recent_growth * self.replay_buffer.size()))
         for _ in range(gradient_steps):
             seq = self.replay_buffer.sample_sequences(
-                batch_size, self.vtrace_steps, self._vec_normalize_env, self.recent_window, self.recent_fraction
+                batch_size, self.vtrace_steps, self._vec_normalize_env, window, self.recent_fraction
             )
             obs = seq.observations.float()  # (B, n, obs_dim)
             next_obs = seq.next_observations.float()  # (B, n, obs_dim)
