@@ -48,3 +48,8 @@ InvertedDoublePendulum-v5:
   # Half of every batch from the newest 1,500 steps: the critic values the current planner more
   # than the mixture of all past policies (README design notes: 3 of 5 seeds >= 9,300 by 5k, 1M: 1).
   recent_window: 1500
+  # ... growing to the newest 30 % of the data after 5,000 steps (6,000 at 20k), against the late
+  # fall-backs of a fixed window (with 10-step targets: seeds 2 and 3 at 5,149 and 7,642 at 20k).
+  recent_growth: 0.3
+  # 10-step critic targets: 4 of 5 seeds >= 9,300 within 5,000 steps (5-step: 3 of 5).
+  vtrace_steps: 10

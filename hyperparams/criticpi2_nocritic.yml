@@ -12,4 +12,6 @@ InvertedDoublePendulum-v5:
   n_timesteps: 20000
   gradient_steps: 500
   recent_window: 1500
+  recent_growth: 0.3
+  vtrace_steps: 10
   use_critic: false

@@ -23,3 +23,5 @@ InvertedDoublePendulum-v5:
   n_timesteps: 20000
   gradient_steps: 500
   recent_window: 1500
+  recent_growth: 0.3
+  vtrace_steps: 10
