@@ -145,12 +145,20 @@ def test_recent_window_reaches_the_sampler_and_bad_values_fail(monkeypatch):
 
 def test_learns_inverted_pendulum():
     """
-    A fixed seed and a short budget: evaluated after every 250 steps of training (5 deterministic
+    A fixed seed and a short budget, with the env's entry of ``hyperparams/criticpi2.yml`` (the
+    settings the README reports): evaluated after every 250 steps of training (5 deterministic
     episodes, as ``benchmarks/sample_efficiency.py`` does), the return reaches 500 within 2,000
     env steps; a broken planner, critic or model stays far below.
     """
+    from pathlib import Path
+
+    from sb3_criticpi2.zoo import hyperparams_entry, load_hyperparams
+
     th.set_num_threads(1)
-    model = CriticPI2("MlpPolicy", gym.make("InvertedPendulum-v5"), seed=0)
+    path = str(Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml")
+    _, entry = hyperparams_entry(load_hyperparams(path), "InvertedPendulum-v5", path)
+    params = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")}
+    model = CriticPI2("MlpPolicy", gym.make("InvertedPendulum-v5"), seed=0, **params)
     eval_env = make_vec_env("InvertedPendulum-v5", n_envs=5, seed=100)
     returns = []
     while model.num_timesteps < 2000 and max(returns, default=0.0) < 500:
