@@ -29,6 +29,19 @@ def never_ends(reward):
     return lambda s, a, s2: (reward(s, a, s2), th.zeros(s2.shape[0], dtype=th.bool))
 
 
+def recording(reward):
+    """:return: the reward function, recording every call's actions and rewards, and those two lists."""
+    seen_actions, seen_rewards = [], []
+
+    def recording_reward(s, a, s2):
+        r = reward(s, a, s2)
+        seen_actions.append(a.clone())
+        seen_rewards.append(r.clone())
+        return r
+
+    return recording_reward, seen_actions, seen_rewards
+
+
 @pytest.mark.parametrize("greedy", [True, False])
 def test_planned_action_beats_actor_and_approaches_optimum(greedy):
     actor, dynamics, reward, value = toy_problem()
@@ -64,13 +77,7 @@ def test_weights_follow_eq_9():
 
 def test_greedy_returns_best_candidate_seen():
     actor, dynamics, reward, value = toy_problem()
-    seen_actions, seen_rewards = [], []
-
-    def recording_reward(s, a, s2):
-        r = reward(s, a, s2)
-        seen_actions.append(a.clone())
-        seen_rewards.append(r.clone())
-        return r
+    recording_reward, seen_actions, seen_rewards = recording(reward)
 
     obs = th.tensor([[0.1]])
     config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, greedy=True, temperature=1.0)
@@ -155,13 +162,7 @@ def test_sample_decay_scores_the_first_k_m_candidates_of_each_iteration():
     assert _mean_columns((32, 16, 8), th.float32, th.device("cpu")).nonzero().flatten().tolist() == [0, 32, 48]
 
     actor, dynamics, reward, value = toy_problem()
-    seen_actions, seen_rewards = [], []
-
-    def recording_reward(s, a, s2):
-        r = reward(s, a, s2)
-        seen_actions.append(a.clone())
-        seen_rewards.append(r.clone())
-        return r
+    recording_reward, seen_actions, seen_rewards = recording(reward)
 
     config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, sample_decay=0.5, temperature=1.0)
     obs = th.tensor([[0.1]])
