@@ -292,6 +292,8 @@ class CriticPI2(OffPolicyAlgorithm):
             raise ValueError(f"recent_fraction must be in [0, 1], got {self.recent_fraction!r}")
         if not 0.0 <= self.recent_growth <= 1.0:
             raise ValueError(f"recent_growth must be in [0, 1], got {self.recent_growth!r}")
+        if self.recent_growth > 0 and window is None:
+            raise ValueError("recent_growth grows the recent window: set recent_window too (its smallest size)")
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()

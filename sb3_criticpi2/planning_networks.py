@@ -17,8 +17,8 @@ from torch.nn import functional as F
 
 Layers = list[tuple[th.Tensor, th.Tensor]]  # (weight^T, bias) per linear layer
 
-# In place where torch has it: every activation here overwrites a fresh ``addmm`` output, and with
-# 16 envs (512 x 256 blocks) not allocating a second block saved ~10 % of the planning time.
+# In place where torch has it: every activation here overwrites a fresh ``addmm`` output, so no
+# second activation block is allocated per layer (about 1 % of planning with 16 envs on an idle core).
 ACTIVATIONS: dict[type[nn.Module], Callable[[th.Tensor], th.Tensor]] = {
     nn.SiLU: functools.partial(F.silu, inplace=True),
     nn.ReLU: F.relu_,

@@ -138,6 +138,8 @@ def test_recent_window_reaches_the_sampler_and_bad_values_fail(monkeypatch):
     # A growing window: max(40, ceil(0.3 * stored steps)) at the updates after 100, 150 and 200 steps.
     with pytest.raises(ValueError, match="recent_growth"):
         make_model(recent_window=10, recent_growth=-0.1)
+    with pytest.raises(ValueError, match="recent_growth"):
+        make_model(recent_growth=0.3)  # no window to grow
     calls.clear()
     make_model(recent_window=40, recent_fraction=0.25, recent_growth=0.3, gradient_steps=1).learn(200)
     assert calls == [(3, None, 40, 0.25), (3, None, 45, 0.25), (3, None, 60, 0.25)]
