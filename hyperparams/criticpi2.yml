@@ -39,6 +39,10 @@ InvertedPendulum-v5:
   # 32 candidates in every iteration: with 32, 16, 8 seeds 0-4 reached 1000 within 1,500 steps on 2 of
   # 5 and held it at 10k on 3 (README, planning cost).
   sample_decay: 1.0
+  # IDP's recipe: the window grows to 30 % of the data, 10-step critic targets. Seeds 0-14 reached
+  # 1000 within 1,500 steps on 12 of 15 (without: 9 of 15); at 10k 9 of 10 at 1000 (without: 10).
+  recent_growth: 0.3
+  vtrace_steps: 10
 
 InvertedDoublePendulum-v5:
   <<: *default

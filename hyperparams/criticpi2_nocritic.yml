@@ -4,6 +4,8 @@ InvertedPendulum-v5:
   n_timesteps: 10000
   exploration_noise: 0.5
   recent_window: 500
+  recent_growth: 0.3
+  vtrace_steps: 10
   sample_decay: 1.0
   use_critic: false
 
