@@ -229,7 +229,7 @@ def plan(
     if config.sampling != "uniform":
         noise[:, :, 0] = 0.0  # eq. 5: the current mean is always a candidate (it lies in the box)
     for m, k_m in enumerate(samples_per_iteration):
-        noise_m = noise[m] if k_m == n_samples else noise[m, :, :k_m]  # (B, K_m, P, A)
+        noise_m = noise[m, :, :k_m]  # (B, K_m, P, A), a view
         if config.sampling == "uniform":
             candidates = noise_m * 2.0 - 1.0  # (B, K_m, P, A)
         else:
