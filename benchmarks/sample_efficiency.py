@@ -51,6 +51,23 @@ def load_hyperparams(env_id: str, overrides: dict) -> dict:
     return params
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """
+    :param items: ``key:value`` strings; values are Python literals, or strings when they do not parse
+    :return: constructor arguments
+    """
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition(":")
+        if not sep:
+            raise SystemExit(f"--params takes key:value pairs, got {item!r}")
+        try:
+            overrides[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            overrides[key] = value
+    return overrides
+
+
 def run_one(job: tuple[str, int, list[int], dict, int]) -> dict:
     env_id, seed, schedule, overrides, n_eval_episodes = job
     import gymnasium as gym
@@ -106,13 +123,7 @@ def main() -> None:
     parser.add_argument("--output", type=str, default=None, help="write the results as JSON here")
     args = parser.parse_args()
 
-    overrides = {}
-    for item in args.params:
-        key, value = item.split(":", 1)
-        try:
-            overrides[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            overrides[key] = value
+    overrides = parse_overrides(args.params)
     for env_id in args.envs:
         if env_id not in SCHEDULES:
             raise SystemExit(f"Unknown env {env_id!r}; choose from {sorted(SCHEDULES)}")

@@ -2,9 +2,10 @@
 Training throughput: env steps per second of a full ``learn()`` on InvertedDoublePendulum-v5, Critic PI2
 beside SAC, in one process with ``torch.set_num_threads(1)``.
 
-Critic PI2 runs with its yaml entry (``hyperparams/criticpi2.yml``), SAC with SB3's defaults. The two
-alternate in chunks of ``--chunk`` steps, so machine noise hits both alike; the table gives the
-throughput of each over the whole run and the median over chunks after learning starts.
+Critic PI2 runs with its yaml entry (``hyperparams/criticpi2.yml``, overridable with ``--params
+key:value``), SAC with SB3's defaults. The two alternate in chunks of ``--chunk`` steps, so machine
+noise hits both alike; the table gives the throughput of each over the whole run and the median over
+chunks after learning starts.
 
 Example::
 
@@ -23,16 +24,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from sample_efficiency import load_hyperparams  # same folder: the env's yaml entry, as there
+from sample_efficiency import load_hyperparams, parse_overrides  # same folder: the env's yaml entry, as there
 from stable_baselines3 import SAC
 
 from sb3_criticpi2 import CriticPI2
 
 
-def make_models(env_id: str, seed: int, only: str | None) -> dict:
+def make_models(env_id: str, seed: int, only: str | None, overrides: dict) -> dict:
     models = {}
     if only in (None, "criticpi2"):
-        params = load_hyperparams(env_id, {})
+        params = load_hyperparams(env_id, overrides)
         models["criticpi2"] = CriticPI2("MlpPolicy", gym.make(env_id), seed=seed, **params)
     if only in (None, "sac"):
         models["sac"] = SAC("MlpPolicy", gym.make(env_id), seed=seed)
@@ -47,10 +48,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 on a shared CPU)")
     parser.add_argument("--only", choices=["criticpi2", "sac"], default=None)
+    parser.add_argument("--params", nargs="*", default=[], help="Critic PI2 hyperparameter overrides, key:value")
     parser.add_argument("--output", default=None, help="write the table as JSON here")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
-    models = make_models(args.env, args.seed, args.only)
+    overrides = parse_overrides(args.params)
+    models = make_models(args.env, args.seed, args.only, overrides)
     chunks: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(0, args.steps, args.chunk):
         for name, model in models.items():
@@ -79,7 +82,7 @@ def main() -> None:
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         with open(args.output, "w") as f:
-            json.dump({"env": args.env, "threads": args.threads, "rows": rows}, f, indent=1)
+            json.dump({"env": args.env, "threads": args.threads, "overrides": overrides, "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_criticpi2.planning_networks import PlanningNetworks
+from sb3_criticpi2.planning_networks import COLUMN_MAJOR_MIN_ROWS, PlanningNetworks
 from sb3_criticpi2.policies import CriticPI2Policy
 
 
@@ -15,10 +15,13 @@ from sb3_criticpi2.policies import CriticPI2Policy
         (1, [16, 16], th.nn.ELU),
         (1, [16, 16], th.nn.LeakyReLU),
         (1, [16, 16], th.nn.GELU),
+        (1, [16, 16], th.nn.Hardswish),
         (1, dict(dynamics=[32, 32], actor=[8], critic=[16, 4]), th.nn.SiLU),
     ],
 )
-def test_folded_networks_compute_the_modules(act_dim, net_arch, activation):
+@pytest.mark.parametrize("n", [5, 64])  # below and above COLUMN_MAJOR_MIN_ROWS: both layouts
+def test_folded_networks_compute_the_modules(act_dim, net_arch, activation, n):
+    assert (n >= COLUMN_MAJOR_MIN_ROWS) == (n == 64)
     obs_space = spaces.Box(-10, 10, (5,))
     act_space = spaces.Box(-2, 2, (act_dim,))
     policy = CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=net_arch, activation_fn=activation)
@@ -28,13 +31,21 @@ def test_folded_networks_compute_the_modules(act_dim, net_arch, activation):
     policy.dynamics.delta_normalizer.update(th.randn(500, 5, generator=gen) * 0.1 + 0.02)
     policy.dynamics.state_bounds.set(th.full((5,), -4.0), th.full((5,), 4.0))
     policy.value_bounds.set(-0.05, 0.05)
-    obs = th.randn(64, 5, generator=gen) * 3
-    action = th.rand(64, act_dim, generator=gen) * 2 - 1
+    obs = th.randn(n, 5, generator=gen) * 3
+    action = th.rand(n, act_dim, generator=gen) * 2 - 1
     with th.inference_mode():
         nets = PlanningNetworks(policy.dynamics, policy.actor, policy.critic)
         th.testing.assert_close(nets.dynamics(obs, action), policy.dynamics(obs, action), rtol=1e-5, atol=1e-5)
         th.testing.assert_close(nets.actor(obs), policy.actor(obs), rtol=1e-5, atol=1e-5)
         th.testing.assert_close(nets.value(obs), policy.critic.bounded(obs), rtol=1e-5, atol=1e-5)
+        # A rollout feeds each output back in (transposed views on the feature-major path).
+        state, expected = obs, obs
+        for _ in range(3):
+            state = nets.dynamics(state, nets.actor(state))
+            expected = policy.dynamics(expected, policy.actor(expected))
+            assert state.shape == (n, 5)
+        th.testing.assert_close(state, expected, rtol=1e-4, atol=1e-4)
+        th.testing.assert_close(nets.value(state), policy.critic.bounded(expected), rtol=1e-4, atol=1e-4)
         # The bounds bind: imagined states and values stay in the box.
         assert nets.dynamics(obs * 10, action).abs().max() <= 4.0
         assert nets.value(obs * 10).abs().max() <= 0.05
