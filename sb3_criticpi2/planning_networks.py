@@ -21,8 +21,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-# Batches with at least this many samples run feature-major (measured crossover between 8 and 32).
-COLUMN_MAJOR_MIN_ROWS = 24
+# Batches with at least this many samples run feature-major (the hidden layers' crossover lies between 24 and 32).
+COLUMN_MAJOR_MIN_ROWS = 32
 
 # In place where torch has it: every activation here overwrites a fresh ``addmm`` output, so no
 # second activation block is allocated per layer (about 1 % of planning with 16 envs on an idle core).
