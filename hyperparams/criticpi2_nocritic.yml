@@ -13,6 +13,7 @@ InvertedDoublePendulum-v5:
   policy: "MlpPolicy"
   n_timesteps: 20000
   gradient_steps: 500
+  batch_size: 128
   recent_window: 1500
   recent_growth: 0.3
   vtrace_steps: 10
