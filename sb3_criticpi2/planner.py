@@ -10,6 +10,7 @@ One core serves Critic PI2 and the planning baselines; they differ only in :clas
 """
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -236,7 +237,9 @@ def plan(
             candidates = th.add(mean.unsqueeze(1), noise_m, alpha=std).clamp_(-1.0, 1.0)  # (B, K_m, P, A)
         returns = imagine_returns(obs, candidates, actor, dynamics, outcome_fn, value, config.horizon, gamma)  # (B, K_m)
         keep = None
-        if not bool(th.isfinite(returns).all()):
+        # One reduction decides (a NaN or inf anywhere makes the sum non-finite; a finite sum that
+        # overflows only sends finite scores down the careful path): ~15 us less than isfinite().all().
+        if not math.isfinite(returns.sum().item()):
             # A model that diverged must not poison the update: non-finite scores get the lowest finite
             # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
             finite = th.isfinite(returns)  # (B, K_m)
