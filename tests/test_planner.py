@@ -140,12 +140,13 @@ def test_bad_config_is_rejected():
         PlannerConfig(sample_decay=1.5)
 
 
-def test_non_finite_scores_never_win_and_never_poison_the_mean():
+@pytest.mark.parametrize("bad", [th.nan, th.inf, -th.inf])
+def test_non_finite_scores_never_win_and_never_poison_the_mean(bad):
     actor, dynamics, reward, value = toy_problem()
 
     def nan_for_negative_actions(s, a, s2):
         r, done = never_ends(reward)(s, a, s2)
-        return th.where(a[:, 0] < 0, th.full_like(r, th.nan), r), done
+        return th.where(a[:, 0] < 0, th.full_like(r, bad), r), done
 
     obs = th.tensor([[0.1], [0.9]])  # optimum +1 and -0.6: the second optimum is only reachable via NaN candidates
     for greedy in (True, False):
