@@ -6,7 +6,7 @@ per-op overhead is a large share of the cost on a CPU. Folding ``(x - mean) / st
 layer and the delta de-normalisation into the last layer removes four tensor ops from every call
 while computing the same function (tested against the modules).
 
-Batches of at least ``COLUMN_MAJOR_MIN_ROWS`` samples are computed feature-major, ``h' = W h + b`` on
+Batches of at least ``FEATURE_MAJOR_MIN_SAMPLES`` samples are computed feature-major, ``h' = W h + b`` on
 ``(features, N)`` blocks, and handed back as transposed views: MKL's GEMM runs 8-17 % faster on
 that layout for the hidden layers at 32-512 samples and about twice as fast for the narrow output
 layers (one core, AVX-512), while for a few samples (one env's last iterations) the sample-major
@@ -21,8 +21,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-# Batches with at least this many samples run feature-major (the hidden layers' crossover lies between 24 and 32).
-COLUMN_MAJOR_MIN_ROWS = 32
+# Batches of at least this many samples run feature-major (the hidden layers' crossover lies between 24 and 32).
+FEATURE_MAJOR_MIN_SAMPLES = 32
 
 # In place where torch has it: every activation here overwrites a fresh ``addmm`` output, so no
 # second activation block is allocated per layer (about 1 % of planning with 16 envs on an idle core).
@@ -47,11 +47,19 @@ class Linear(NamedTuple):
 
     @classmethod
     def of(cls, weight: th.Tensor, bias: th.Tensor) -> "Linear":
-        """:param weight: (out, in); :param bias: (out,)."""
+        """
+        :param weight: (out, in)
+        :param bias: (out,)
+        :return: the layer with both layouts
+        """
         return cls(weight, weight.t(), bias, bias.unsqueeze(1))
 
     def __call__(self, x: th.Tensor, columns: bool) -> th.Tensor:
-        """:return: ``W x + b`` on (in, N) -> (out, N) if ``columns``, else ``x W^T + b`` on (N, in) -> (N, out)."""
+        """
+        :param x: (in, N) if ``columns`` (feature-major, samples as columns), else (N, in)
+        :param columns: the layout of ``x`` and of the result
+        :return: ``W x + b``, (out, N), or ``x W^T + b``, (N, out)
+        """
         if columns:
             return th.addmm(self.bias_column, self.weight, x)
         return th.addmm(self.bias, x, self.weight_t)
@@ -119,7 +127,7 @@ class PlanningNetworks:
 
     def dynamics(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: predicted next observation, (N, obs_dim)."""
-        columns = obs.shape[0] >= COLUMN_MAJOR_MIN_ROWS
+        columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
         if columns:
             obs, action = obs.t(), action.t()  # (obs_dim, N), (act_dim, N)
         x = th.cat([obs, action], dim=0 if columns else 1)  # (in, N) or (N, in)
@@ -130,12 +138,12 @@ class PlanningNetworks:
 
     def actor(self, obs: th.Tensor) -> th.Tensor:
         """:return: the actor's mean action, (N, act_dim)."""
-        columns = obs.shape[0] >= COLUMN_MAJOR_MIN_ROWS
+        columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
         mean = th.tanh_(_run(obs.t() if columns else obs, self._actor, self._actor_act, columns))
         return mean.t() if columns else mean
 
     def value(self, obs: th.Tensor) -> th.Tensor:
         """:return: ``V(s)`` within the value bounds, (N,)."""
-        columns = obs.shape[0] >= COLUMN_MAJOR_MIN_ROWS
+        columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
         value = _run(obs.t() if columns else obs, self._critic, self._critic_act, columns).view(-1)
         return th.clamp(value, self._value_low, self._value_high) if self._clip_values else value

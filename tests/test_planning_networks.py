@@ -2,7 +2,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_criticpi2.planning_networks import COLUMN_MAJOR_MIN_ROWS, PlanningNetworks
+from sb3_criticpi2.planning_networks import FEATURE_MAJOR_MIN_SAMPLES, PlanningNetworks
 from sb3_criticpi2.policies import CriticPI2Policy
 
 
@@ -19,9 +19,9 @@ from sb3_criticpi2.policies import CriticPI2Policy
         (1, dict(dynamics=[32, 32], actor=[8], critic=[16, 4]), th.nn.SiLU),
     ],
 )
-@pytest.mark.parametrize("n", [5, 64])  # below and above COLUMN_MAJOR_MIN_ROWS: both layouts
+@pytest.mark.parametrize("n", [5, 64])  # below and above FEATURE_MAJOR_MIN_SAMPLES: both layouts
 def test_folded_networks_compute_the_modules(act_dim, net_arch, activation, n):
-    assert (n >= COLUMN_MAJOR_MIN_ROWS) == (n == 64)
+    assert (n >= FEATURE_MAJOR_MIN_SAMPLES) == (n == 64)
     obs_space = spaces.Box(-10, 10, (5,))
     act_space = spaces.Box(-2, 2, (act_dim,))
     policy = CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=net_arch, activation_fn=activation)
