@@ -65,14 +65,19 @@ class Linear(NamedTuple):
         return th.addmm(self.bias, x, self.weight_t)
 
 
-def _layers(net: nn.Sequential) -> tuple[list[Linear], Callable[[th.Tensor], th.Tensor]]:
+def _layers(
+    net: nn.Sequential, obs_mean: th.Tensor, obs_std: th.Tensor
+) -> tuple[list[Linear], Callable[[th.Tensor], th.Tensor]]:
+    """:return: the linear layers, the observation normaliser folded into the first, and the activation."""
     linears = [m for m in net if isinstance(m, nn.Linear)]
     acts = {type(m) for m in net if not isinstance(m, nn.Linear)}
     if len(acts) > 1:
         raise ValueError(f"One activation type per network is supported, got {acts}")
     act_type = acts.pop() if acts else nn.Identity
     act = ACTIVATIONS.get(act_type) or act_type()
-    return [Linear.of(lin.weight, lin.bias) for lin in linears], act
+    layers = [Linear.of(lin.weight, lin.bias) for lin in linears]
+    layers[0] = _fold_input(layers[0], obs_mean, obs_std)  # every input starts with s (the dynamics': [s, a])
+    return layers, act
 
 
 def _fold_input(layer: Linear, mean: th.Tensor, std: th.Tensor) -> Linear:
@@ -107,8 +112,7 @@ class PlanningNetworks:
     def __init__(self, dynamics: nn.Module, actor: nn.Module, critic: nn.Module):
         obs_mean, obs_std = dynamics.obs_normalizer.mean, dynamics.obs_normalizer.std
 
-        self._dyn, self._dyn_act = _layers(dynamics.net)
-        self._dyn[0] = _fold_input(self._dyn[0], obs_mean, obs_std)  # input [s, a]: only s is normalised
+        self._dyn, self._dyn_act = _layers(dynamics.net, obs_mean, obs_std)
         d_mean, d_std = dynamics.delta_normalizer.mean, dynamics.delta_normalizer.std
         # s' = s + d_mean + d_std * (W h + b) = s + (d_std W) h + (d_std b + d_mean)
         out = self._dyn[-1]
@@ -120,10 +124,8 @@ class PlanningNetworks:
         self._clip_states = bool(th.isfinite(low).any() or th.isfinite(high).any())
         self._clip_values = bool(th.isfinite(self._value_low).any() or th.isfinite(self._value_high).any())
 
-        self._actor, self._actor_act = _layers(actor.net)
-        self._actor[0] = _fold_input(self._actor[0], obs_mean, obs_std)
-        self._critic, self._critic_act = _layers(critic.net)
-        self._critic[0] = _fold_input(self._critic[0], obs_mean, obs_std)
+        self._actor, self._actor_act = _layers(actor.net, obs_mean, obs_std)
+        self._critic, self._critic_act = _layers(critic.net, obs_mean, obs_std)
 
     def dynamics(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: predicted next observation, (N, obs_dim)."""
