@@ -10,7 +10,9 @@ Batches of at least ``FEATURE_MAJOR_MIN_SAMPLES`` samples are computed feature-m
 ``(features, N)`` blocks, and handed back as transposed views: MKL's GEMM runs 8-17 % faster on
 that layout for the hidden layers at 32-512 samples and about twice as fast for the narrow output
 layers (one core, AVX-512), while for a few samples (one env's last iterations) the sample-major
-``h' = h W^T + b`` is faster.
+``h' = h W^T + b`` is faster. The feature-major blocks carry a last row of ones, so the bias is one
+more column of the weight, ``h' = [W | b] [h; 1]``: ``addmm`` would first copy the bias over the
+whole output block (about 5 % of a 256 x 256 layer at 128-512 samples).
 """
 
 import functools
@@ -24,26 +26,31 @@ from torch.nn import functional as F
 # Batches of at least this many samples run feature-major (the hidden layers' crossover lies between 24 and 32).
 FEATURE_MAJOR_MIN_SAMPLES = 32
 
-# In place where torch has it: every activation here overwrites a fresh ``addmm`` output, so no
-# second activation block is allocated per layer (about 1 % of planning with 16 envs on an idle core).
+# In place: every activation overwrites a fresh layer output (the feature-major rows above the row
+# of ones), so no second activation block is allocated per layer (about 1 % of planning with 16 envs).
 ACTIVATIONS: dict[type[nn.Module], Callable[[th.Tensor], th.Tensor]] = {
     nn.SiLU: functools.partial(F.silu, inplace=True),
     nn.ReLU: F.relu_,
     nn.Tanh: th.tanh_,
     nn.ELU: F.elu_,
-    nn.GELU: F.gelu,
+    nn.GELU: lambda x: x.copy_(F.gelu(x)),
     nn.LeakyReLU: F.leaky_relu_,
     nn.Hardswish: functools.partial(F.hardswish, inplace=True),
 }
 
 
-class Linear(NamedTuple):
-    """One linear layer in both layouts (views of the same numbers where the module's weight is used as is)."""
+def _in_place(module: nn.Module) -> Callable[[th.Tensor], th.Tensor]:
+    """:return: the activation ``module`` computes, written over its input."""
+    return lambda x: x.copy_(module(x))
 
-    weight: th.Tensor  # (out, in): feature-major, W h
-    weight_t: th.Tensor  # (in, out): sample-major, h W^T
+
+class Linear(NamedTuple):
+    """One linear layer in both layouts."""
+
+    weight: th.Tensor  # (out, in)
+    weight_t: th.Tensor  # (in, out): sample-major, h W^T, a view of ``weight``
     bias: th.Tensor  # (out,)
-    bias_column: th.Tensor  # (out, 1)
+    weight_bias: th.Tensor  # (out, in + 1): feature-major, [W | b] [h; 1]
 
     @classmethod
     def of(cls, weight: th.Tensor, bias: th.Tensor) -> "Linear":
@@ -52,16 +59,21 @@ class Linear(NamedTuple):
         :param bias: (out,)
         :return: the layer with both layouts
         """
-        return cls(weight, weight.t(), bias, bias.unsqueeze(1))
+        return cls(weight, weight.t(), bias, th.cat([weight, bias.unsqueeze(1)], dim=1).contiguous())
 
-    def __call__(self, x: th.Tensor, columns: bool) -> th.Tensor:
+    def rows(self, x: th.Tensor, out: th.Tensor | None = None) -> th.Tensor:
         """
-        :param x: (in, N) if ``columns`` (feature-major, samples as columns), else (N, in)
-        :param columns: the layout of ``x`` and of the result
-        :return: ``W x + b``, (out, N), or ``x W^T + b``, (N, out)
+        :param x: (in + 1, N), feature-major (samples as columns) with a last row of ones
+        :param out: where to write the result, (out, N) (contiguous), or None for a new tensor
+        :return: ``W x + b``, (out, N)
         """
-        if columns:
-            return th.addmm(self.bias_column, self.weight, x)
+        return th.mm(self.weight_bias, x) if out is None else th.mm(self.weight_bias, x, out=out)
+
+    def __call__(self, x: th.Tensor) -> th.Tensor:
+        """
+        :param x: (N, in), sample-major
+        :return: ``x W^T + b``, (N, out)
+        """
         return th.addmm(self.bias, x, self.weight_t)
 
 
@@ -74,7 +86,7 @@ def _layers(
     if len(acts) > 1:
         raise ValueError(f"One activation type per network is supported, got {acts}")
     act_type = acts.pop() if acts else nn.Identity
-    act = ACTIVATIONS.get(act_type) or act_type()
+    act = ACTIVATIONS.get(act_type) or _in_place(act_type())
     layers = [Linear.of(lin.weight, lin.bias) for lin in linears]
     layers[0] = _fold_input(layers[0], obs_mean, obs_std)  # every input starts with s (the dynamics': [s, a])
     return layers, act
@@ -89,12 +101,29 @@ def _fold_input(layer: Linear, mean: th.Tensor, std: th.Tensor) -> Linear:
     return Linear.of(weight.contiguous(), layer.bias - weight @ shift)
 
 
-def _run(x: th.Tensor, layers: list[Linear], act: Callable[[th.Tensor], th.Tensor], columns: bool) -> th.Tensor:
-    """An MLP: activation after every layer but the last."""
+def _run(
+    x: th.Tensor,
+    layers: list[Linear],
+    act: Callable[[th.Tensor], th.Tensor],
+    blocks: list[tuple[th.Tensor, th.Tensor]] | None = None,
+) -> th.Tensor:
+    """
+    An MLP: activation after every layer but the last.
+
+    :param x: (in + 1, N) with a last row of ones if feature-major (``blocks`` given), else (N, in)
+    :param blocks: feature-major: per hidden layer, the block for its output with its row of ones,
+        (hidden + 1, N), and the view of its other rows; None: sample-major
+    :return: (out, N) if feature-major, else (N, out)
+    """
     *hidden, out = layers
-    for layer in hidden:
-        x = act(layer(x, columns))
-    return out(x, columns)
+    if blocks is None:
+        for layer in hidden:
+            x = act(layer(x))
+        return out(x)
+    for layer, (block, top) in zip(hidden, blocks, strict=True):
+        act(layer.rows(x, out=top))  # in place, the row of ones untouched
+        x = block
+    return out.rows(x)  # a new tensor: the caller may keep it
 
 
 class PlanningNetworks:
@@ -126,26 +155,68 @@ class PlanningNetworks:
 
         self._actor, self._actor_act = _layers(actor.net, obs_mean, obs_std)
         self._critic, self._critic_act = _layers(critic.net, obs_mean, obs_std)
+        self._blocks: dict[tuple[int, int, int, bool], tuple[th.Tensor, th.Tensor]] = {}  # (hidden, N, parity, inference)
+        self._network_blocks: dict[tuple[int, int, bool], list[tuple[th.Tensor, th.Tensor]]] = {}  # (network, N, inference)
+        self._ones: dict[tuple[int, bool], th.Tensor] = {}
+
+    def _hidden_blocks(self, layers: list[Linear], n: int) -> list[tuple[th.Tensor, th.Tensor]]:
+        """
+        Reused feature-major blocks for the hidden layers' outputs, (hidden + 1, N), last rows ones.
+
+        A hidden output is read only by the next layer, so the layers alternate between two blocks
+        of each size, which all three networks share (fewer bytes to keep in cache).
+
+        :param layers: a network's layers
+        :param n: samples N
+        :return: per hidden layer, the block and the view of its first ``hidden`` rows
+        """
+        key = (id(layers), n, th.is_inference_mode_enabled())  # an inference tensor only serves inference mode
+        found = self._network_blocks.get(key)
+        if found is None:
+            found = self._network_blocks[key] = []
+            for i, layer in enumerate(layers[:-1]):
+                shared = (layer.weight.shape[0], n, i % 2, key[2])
+                if shared not in self._blocks:
+                    block = layer.weight.new_empty(layer.weight.shape[0] + 1, n)
+                    block[-1] = 1.0
+                    self._blocks[shared] = (block, block[:-1])
+                found.append(self._blocks[shared])
+        return found
+
+    def _with_ones(self, *blocks: th.Tensor) -> th.Tensor:
+        """:return: feature-major blocks, (dim_i, N), stacked over a row of ones, (sum dim_i + 1, N)."""
+        key = (blocks[0].shape[1], th.is_inference_mode_enabled())
+        ones = self._ones.get(key)
+        if ones is None:
+            ones = self._ones[key] = blocks[0].new_ones(1, key[0])  # (1, N)
+        return th.cat([*blocks, ones], dim=0)
 
     def dynamics(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: predicted next observation, (N, obs_dim)."""
         columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
         if columns:
-            obs, action = obs.t(), action.t()  # (obs_dim, N), (act_dim, N)
-        x = th.cat([obs, action], dim=0 if columns else 1)  # (in, N) or (N, in)
-        next_obs = _run(x, self._dyn, self._dyn_act, columns).add_(obs)
+            obs = obs.t()  # (obs_dim, N)
+            x = self._with_ones(obs, action.t())  # (obs_dim + act_dim + 1, N)
+        else:
+            x = th.cat([obs, action], dim=1)  # (N, obs_dim + act_dim)
+        blocks = self._hidden_blocks(self._dyn, x.shape[1]) if columns else None
+        next_obs = _run(x, self._dyn, self._dyn_act, blocks).add_(obs)
         if self._clip_states:
             next_obs = th.clamp(next_obs, *self._state_bounds[columns])
         return next_obs.t() if columns else next_obs
 
+    def _state_mlp(self, obs: th.Tensor, layers: list[Linear], act: Callable[[th.Tensor], th.Tensor]) -> th.Tensor:
+        """:return: an MLP of the state, (dim, N) feature-major for N >= ``FEATURE_MAJOR_MIN_SAMPLES``, else (N, dim)."""
+        if obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES:
+            return _run(self._with_ones(obs.t()), layers, act, self._hidden_blocks(layers, obs.shape[0]))
+        return _run(obs, layers, act)
+
     def actor(self, obs: th.Tensor) -> th.Tensor:
         """:return: the actor's mean action, (N, act_dim)."""
-        columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
-        mean = th.tanh_(_run(obs.t() if columns else obs, self._actor, self._actor_act, columns))
-        return mean.t() if columns else mean
+        mean = th.tanh_(self._state_mlp(obs, self._actor, self._actor_act))
+        return mean.t() if obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES else mean
 
     def value(self, obs: th.Tensor) -> th.Tensor:
         """:return: ``V(s)`` within the value bounds, (N,)."""
-        columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
-        value = _run(obs.t() if columns else obs, self._critic, self._critic_act, columns).view(-1)
+        value = self._state_mlp(obs, self._critic, self._critic_act).view(-1)  # (1, N) or (N, 1) -> (N,)
         return th.clamp(value, self._value_low, self._value_high) if self._clip_values else value

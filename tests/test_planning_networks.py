@@ -16,6 +16,7 @@ from sb3_criticpi2.policies import CriticPI2Policy
         (1, [16, 16], th.nn.LeakyReLU),
         (1, [16, 16], th.nn.GELU),
         (1, [16, 16], th.nn.Hardswish),
+        (1, [16, 16], th.nn.Softplus),  # no in-place form in torch: computed, then written over its input
         (1, dict(dynamics=[32, 32], actor=[8], critic=[16, 4]), th.nn.SiLU),
     ],
 )
@@ -49,6 +50,29 @@ def test_folded_networks_compute_the_modules(act_dim, net_arch, activation, n):
         # The bounds bind: imagined states and values stay in the box.
         assert nets.dynamics(obs * 10, action).abs().max() <= 4.0
         assert nets.value(obs * 10).abs().max() <= 0.05
+
+
+def test_reused_blocks_never_change_a_returned_output():
+    # The feature-major hidden layers write into blocks that every call shares; what a call returns
+    # must survive later calls of any network, of any batch size, with or without inference mode.
+    obs_space, act_space = spaces.Box(-10, 10, (5,)), spaces.Box(-2, 2, (1,))
+    policy = CriticPI2Policy(
+        obs_space, act_space, lambda _: 1e-3, net_arch=dict(dynamics=[32, 32], actor=[32], critic=[16, 16])
+    )
+    gen = th.Generator().manual_seed(2)
+    obs, wide = th.randn(64, 5, generator=gen), th.randn(96, 5, generator=gen)
+    action = th.rand(64, 1, generator=gen) * 2 - 1
+    with th.no_grad():
+        nets = PlanningNetworks(policy.dynamics, policy.actor, policy.critic)
+        expected = (policy.dynamics(obs, action), policy.actor(obs), policy.critic.bounded(obs))
+        kept = (nets.dynamics(obs, action), nets.actor(obs), nets.value(obs))
+        nets.dynamics(wide, nets.actor(wide)), nets.value(wide), nets.dynamics(obs, -action)
+    with th.inference_mode():
+        nets.dynamics(obs, nets.actor(obs)), nets.value(obs * 2)
+        again = (nets.dynamics(obs, action), nets.actor(obs), nets.value(obs))
+    for out, want, repeat in zip(kept, expected, again, strict=True):
+        th.testing.assert_close(out, want, rtol=1e-5, atol=1e-5)
+        th.testing.assert_close(repeat, want, rtol=1e-5, atol=1e-5)
 
 
 def test_folded_networks_follow_every_change_of_the_weights():
