@@ -7,7 +7,10 @@ Example::
         --output benchmarks/results/sample_efficiency_ip.json
 
 Each run is a separate process with ``torch.set_num_threads(1)``. Hyperparameters come from
-``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``.
+``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``; schedules
+are written as in rl-zoo3 (``learning_rate: lin_0.001``). Every run is one ``learn(n_timesteps)``
+call, as a user runs it (so schedules see the whole run); the model is evaluated after the update
+that follows each evaluation step, and a ``--max-steps`` cut stops the run there.
 """
 
 import argparse
@@ -29,14 +32,17 @@ SCHEDULES = {
 HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml"
 
 
-def load_hyperparams(env_id: str, overrides: dict) -> dict:
+def load_hyperparams(env_id: str, overrides: dict) -> tuple[dict, int]:
     """
     The env's entry of ``hyperparams/criticpi2.yml`` (read and checked as the zoo CLI does), with overrides.
 
     :param env_id: gymnasium env id
     :param overrides: constructor arguments that replace the file's
-    :return: keyword arguments for :class:`CriticPI2` (the zoo-only keys removed)
+    :return: keyword arguments for :class:`CriticPI2` (the zoo-only keys removed, schedules built
+        as rl-zoo3 builds them) and the entry's ``n_timesteps``
     """
+    from rl_zoo3.exp_manager import ExperimentManager
+
     from sb3_criticpi2 import CriticPI2
     from sb3_criticpi2.zoo import check_hyperparams, hyperparams_entry
     from sb3_criticpi2.zoo import load_hyperparams as read_zoo_file
@@ -44,11 +50,12 @@ def load_hyperparams(env_id: str, overrides: dict) -> dict:
     key, entry = hyperparams_entry(read_zoo_file(str(HYPERPARAMS)), env_id, str(HYPERPARAMS))
     params = {**entry, **overrides}
     check_hyperparams("criticpi2", CriticPI2, params, f"{HYPERPARAMS} [{key}] with --params")
-    for key in ("n_timesteps", "policy", "n_envs"):
+    n_timesteps = int(params.pop("n_timesteps"))
+    for key in ("policy", "n_envs"):
         params.pop(key, None)
     if "train_freq" in params and isinstance(params["train_freq"], list):
         params["train_freq"] = tuple(params["train_freq"])
-    return params
+    return ExperimentManager._preprocess_schedules(params), n_timesteps
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -72,26 +79,44 @@ def run_one(job: tuple[str, int, list[int], dict, int]) -> dict:
     env_id, seed, schedule, overrides, n_eval_episodes = job
     import gymnasium as gym
     import torch
+    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
     from sb3_criticpi2 import CriticPI2
 
     torch.set_num_threads(1)
-    params = load_hyperparams(env_id, overrides)
+    params, n_timesteps = load_hyperparams(env_id, overrides)
+    if schedule[-1] > n_timesteps:
+        raise SystemExit(f"{env_id}: evaluation at {schedule[-1]} steps after the run's n_timesteps {n_timesteps}")
     env = gym.make(env_id)
     # One env per evaluation episode: the planner plans them all in one batched call.
     eval_env = make_vec_env(env_id, n_envs=n_eval_episodes, seed=10_000 + seed)
     model = CriticPI2("MlpPolicy", env, seed=seed, **params)
-    returns, times = [], []
+    returns, times, steps = [], [], []
     start = time.perf_counter()
-    for step in schedule:
-        model.learn(step - model.num_timesteps, reset_num_timesteps=False)
+
+    def evaluate() -> None:
         mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=n_eval_episodes, deterministic=True)
+        steps.append(model.num_timesteps)  # the evaluation step unless train_freq does not divide it
         returns.append(float(mean))
         times.append(time.perf_counter() - start)
-        print(f"{env_id} seed {seed} step {step}: {mean:.1f} ({times[-1]:.0f}s)", flush=True)
-    return {"env": env_id, "seed": seed, "steps": schedule, "returns": returns, "wall_s": times}
+        print(f"{env_id} seed {seed} step {steps[-1]}: {mean:.1f} ({times[-1]:.0f}s)", flush=True)
+
+    class Evaluation(BaseCallback):
+        """Evaluates at a rollout's start, so after the update of the steps before it; stops after the last."""
+
+        def _on_rollout_start(self) -> None:
+            if len(returns) < len(schedule) and self.num_timesteps >= schedule[len(returns)]:
+                evaluate()
+
+        def _on_step(self) -> bool:
+            return len(returns) < len(schedule)
+
+    model.learn(n_timesteps, callback=Evaluation())
+    if len(returns) < len(schedule):  # the last evaluation step is n_timesteps: after the final update
+        evaluate()
+    return {"env": env_id, "seed": seed, "steps": steps, "returns": returns, "wall_s": times}
 
 
 def steps_to(result: dict, threshold: float) -> int | None:

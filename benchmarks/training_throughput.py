@@ -33,7 +33,7 @@ from sb3_criticpi2 import CriticPI2
 def make_models(env_id: str, seed: int, only: str | None, overrides: dict) -> dict:
     models = {}
     if only in (None, "criticpi2"):
-        params = load_hyperparams(env_id, overrides)
+        params, _ = load_hyperparams(env_id, overrides)
         models["criticpi2"] = CriticPI2("MlpPolicy", gym.make(env_id), seed=seed, **params)
     if only in (None, "sac"):
         models["sac"] = SAC("MlpPolicy", gym.make(env_id), seed=seed)
