@@ -191,6 +191,29 @@ def test_logs_losses_and_planner_statistics(tmp_path):
     assert ((column("planner/greedy_switch_rate") >= 0) & (column("planner/greedy_switch_rate") <= 1)).all()
 
 
+def test_learning_rate_schedule_reaches_the_optimiser():
+    # rl-zoo3's "lin_0.001" (the IDP yaml entry): the rate falls linearly over the run of ``learn``.
+    from rl_zoo3.exp_manager import ExperimentManager
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RecordRate(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.rates = []
+
+        def _on_rollout_start(self) -> None:  # after the update of the steps before
+            self.rates.append((self.num_timesteps, self.model.policy.optimizer.param_groups[0]["lr"]))
+
+        def _on_step(self) -> bool:
+            return True
+
+    model = make_model(**ExperimentManager._preprocess_schedules({"learning_rate": "lin_0.001"}))
+    record = RecordRate()
+    model.learn(200, callback=record)  # rollouts of 50 steps; updates after 100, 150 and 200 steps
+    assert record.rates == [(0, 1e-3), (50, 1e-3), (100, pytest.approx(5e-4)), (150, pytest.approx(2.5e-4))]
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_known_rewards_refuse_vec_normalize():
     from stable_baselines3.common.vec_env import VecNormalize
 
