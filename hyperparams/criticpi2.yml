@@ -49,9 +49,11 @@ InvertedDoublePendulum-v5:
   n_timesteps: 20000
   # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
   gradient_steps: 500
-  # ... on batches of 128: training runs 1.23x SAC's speed per env step (256: 0.85x); seeds 0-9
-  # reached >= 9,300 within 5,000 steps on 8 of 10 in the final run, 6 of 10 on session 5's
-  # code (256: 7 of 10; README, sample efficiency and training throughput).
+  # ... on batches of 128: training runs 1.24x SAC's speed per env step (256: 0.85x); take-off
+  # within 5,000 steps the same within the spread (128: 6 of 10 seeds on session 5's code, 256:
+  # 7 of 10). Session 7's code: seeds 0-14 reached >= 9,300 within 5,000 steps on 7 of 15, all 15
+  # >= 9,000 at 20k (README, sample efficiency and training throughput). A learning rate decaying
+  # to 0 (lin_0.001) gave 8 of 15 and 14 of 15: the constant rate stays.
   batch_size: 128
   # Half of every batch from the newest 1,500 steps: the critic values the current planner more
   # than the mixture of all past policies (README design notes: 3 of 5 seeds >= 9,300 by 5k, 1M: 1).
