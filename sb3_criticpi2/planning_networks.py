@@ -28,12 +28,12 @@ FEATURE_MAJOR_MIN_SAMPLES = 32
 
 # In place: every activation overwrites a fresh layer output (the feature-major rows above the row
 # of ones), so no second activation block is allocated per layer (about 1 % of planning with 16 envs).
+# Any other activation (GELU, ...) is computed and written over its input (``_in_place``).
 ACTIVATIONS: dict[type[nn.Module], Callable[[th.Tensor], th.Tensor]] = {
     nn.SiLU: functools.partial(F.silu, inplace=True),
     nn.ReLU: F.relu_,
     nn.Tanh: th.tanh_,
     nn.ELU: F.elu_,
-    nn.GELU: lambda x: x.copy_(F.gelu(x)),
     nn.LeakyReLU: F.leaky_relu_,
     nn.Hardswish: functools.partial(F.hardswish, inplace=True),
 }
@@ -197,9 +197,9 @@ class PlanningNetworks:
         if columns:
             obs = obs.t()  # (obs_dim, N)
             x = self._with_ones(obs, action.t())  # (obs_dim + act_dim + 1, N)
+            blocks = self._hidden_blocks(self._dyn, x.shape[1])
         else:
-            x = th.cat([obs, action], dim=1)  # (N, obs_dim + act_dim)
-        blocks = self._hidden_blocks(self._dyn, x.shape[1]) if columns else None
+            x, blocks = th.cat([obs, action], dim=1), None  # (N, obs_dim + act_dim)
         next_obs = _run(x, self._dyn, self._dyn_act, blocks).add_(obs)
         if self._clip_states:
             next_obs = th.clamp(next_obs, *self._state_bounds[columns])
