@@ -8,8 +8,8 @@ Example::
 
 Each run is a separate process with ``torch.set_num_threads(1)``. Hyperparameters come from
 ``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``; schedules
-are written as in rl-zoo3 (``learning_rate: lin_0.001``). Every run is one ``learn(n_timesteps)``
-call, as a user runs it (so schedules see the whole run); the model is evaluated after the update
+are written as in rl-zoo3 (``learning_rate: lin_0.001``, ``exploration_noise: lin_0.5``). Every run is
+one ``learn(n_timesteps)`` call, as a user runs it (so schedules see the whole run); the model is evaluated after the update
 that follows each evaluation step, and a ``--max-steps`` cut stops the run there.
 """
 
@@ -39,12 +39,10 @@ def load_hyperparams(env_id: str, overrides: dict) -> tuple[dict, int]:
     :param env_id: gymnasium env id
     :param overrides: constructor arguments that replace the file's
     :return: keyword arguments for :class:`CriticPI2` (the zoo-only keys removed, schedules built
-        as rl-zoo3 builds them) and the entry's ``n_timesteps``
+        as rl-zoo3 builds them, ``exploration_noise`` too) and the entry's ``n_timesteps``
     """
-    from rl_zoo3.exp_manager import ExperimentManager
-
     from sb3_criticpi2 import CriticPI2
-    from sb3_criticpi2.zoo import check_hyperparams, hyperparams_entry
+    from sb3_criticpi2.zoo import check_hyperparams, hyperparams_entry, preprocess_schedules
     from sb3_criticpi2.zoo import load_hyperparams as read_zoo_file
 
     key, entry = hyperparams_entry(read_zoo_file(str(HYPERPARAMS)), env_id, str(HYPERPARAMS))
@@ -55,7 +53,7 @@ def load_hyperparams(env_id: str, overrides: dict) -> tuple[dict, int]:
         params.pop(key, None)
     if "train_freq" in params and isinstance(params["train_freq"], list):
         params["train_freq"] = tuple(params["train_freq"])
-    return ExperimentManager._preprocess_schedules(params), n_timesteps
+    return preprocess_schedules(params), n_timesteps
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -18,7 +18,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_update
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
@@ -70,7 +70,9 @@ class CriticPI2(OffPolicyAlgorithm):
     :param train_actor: train the actor by imitation of expert actions; False leaves it at its
         initialisation (ablation)
     :param actor_std: the actor's fixed sigma, in the normalised action box
-    :param exploration_noise: std of the Gaussian noise added to the expert action during training
+    :param exploration_noise: std of the Gaussian noise added to the expert action during training; a
+        float, or a schedule of the remaining progress (1 at the start of ``learn``, 0 at its end) as for
+        ``learning_rate``, e.g. SB3's ``LinearSchedule``
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -132,7 +134,7 @@ class CriticPI2(OffPolicyAlgorithm):
         sampling: str = "gaussian",
         train_actor: bool = True,
         actor_std: float = 0.1,
-        exploration_noise: float = 0.1,
+        exploration_noise: float | Schedule = 0.1,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float = 0.5,
@@ -294,6 +296,13 @@ class CriticPI2(OffPolicyAlgorithm):
             raise ValueError(f"recent_growth must be in [0, 1], got {self.recent_growth!r}")
         if self.recent_growth > 0 and window is None:
             raise ValueError("recent_growth grows the recent window: set recent_window too (its smallest size)")
+        noise = self.exploration_noise
+        if not callable(noise) and (isinstance(noise, (bool, str)) or not isinstance(noise, (int, float)) or not noise >= 0):
+            raise ValueError(
+                f"exploration_noise must be a float >= 0 or a schedule (a callable of the remaining progress), got "
+                f"{noise!r}; a zoo file's 'lin_0.5' is turned into a schedule by sb3_criticpi2.zoo.preprocess_schedules"
+            )
+        self.exploration_noise_schedule = FloatSchedule(self.exploration_noise)
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
@@ -370,10 +379,13 @@ class CriticPI2(OffPolicyAlgorithm):
             result = self.policy.plan(obs, deterministic=False)
             elapsed_ms = 1000.0 * (time.perf_counter() - start)
             expert_t = result.action
-            noise_std = self.exploration_noise if self.exploration_noise > 0 else self.actor_std
-            if self.exploration_noise > 0:
+            exploration_noise = float(self.exploration_noise_schedule(self._current_progress_remaining))
+            if not exploration_noise >= 0.0:
+                raise ValueError(f"The exploration_noise schedule gave {exploration_noise!r}; it must be >= 0")
+            noise_std = exploration_noise if exploration_noise > 0 else self.actor_std
+            if exploration_noise > 0:
                 noise = th.randn(expert_t.shape, generator=self.policy.generator, device=expert_t.device)
-                executed_t = (expert_t + self.exploration_noise * noise).clamp(-1.0, 1.0)
+                executed_t = (expert_t + exploration_noise * noise).clamp(-1.0, 1.0)
             else:
                 executed_t = expert_t
             log_prob = gaussian_log_prob(executed_t, expert_t, noise_std).cpu().numpy()
@@ -382,6 +394,7 @@ class CriticPI2(OffPolicyAlgorithm):
             self.logger.record_mean("planner/time_ms_per_step", elapsed_ms / n_envs)
             self.logger.record_mean("planner/expert_score", float(result.score.mean()))
             self.logger.record_mean("planner/greedy_switch_rate", float(result.greedy_switched.mean()))
+            self.logger.record("rollout/exploration_noise", exploration_noise)
         self.replay_buffer.set_pending(expert, log_prob)
         return self.policy.unscale_action(executed), executed
 

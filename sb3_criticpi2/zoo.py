@@ -55,6 +55,39 @@ ZOO_KEYS = frozenset(
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
 
+# Our constructor arguments that take a schedule, written in a zoo file as rl-zoo3 writes them for
+# ``learning_rate`` (``lin_0.5``: 0.5 falling linearly to 0 over the run).
+SCHEDULE_KEYS = ("exploration_noise",)
+
+
+def preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """
+    rl-zoo3's schedule conversion (``learning_rate`` and its other keys), extended to ours.
+
+    :param hyperparams: one env's entry
+    :return: the entry with ``lin_<value>`` strings replaced by rl-zoo3's linear schedules
+    """
+    from rl_zoo3.exp_manager import ExperimentManager
+    from rl_zoo3.utils import SimpleLinearSchedule
+
+    hyperparams = _zoo_preprocess_schedules(ExperimentManager)(hyperparams)
+    for key in SCHEDULE_KEYS:
+        value = hyperparams.get(key)
+        if isinstance(value, str):
+            kind, _, initial = value.partition("_")
+            try:
+                hyperparams[key] = SimpleLinearSchedule(float(initial))
+            except ValueError:
+                kind = ""
+            if kind != "lin":
+                raise ValueError(f"{key}: expected a number or 'lin_<initial value>' (e.g. 'lin_0.5'), got {value!r}")
+    return hyperparams
+
+
+def _zoo_preprocess_schedules(manager: type) -> Any:
+    """:return: rl-zoo3's own schedule conversion, also once :func:`register` has replaced it by ours."""
+    return getattr(manager, "_zoo_preprocess_schedules", manager._preprocess_schedules)
+
 
 def _sample_shared(trial: optuna.Trial) -> dict[str, Any]:
     """The model-learning and exploration knobs every planner shares."""
@@ -135,10 +168,17 @@ def _identity(params: dict[str, Any]) -> dict[str, Any]:
 
 
 def register() -> None:
-    """Add our algorithms and their samplers to rl-zoo3's shared tables (train, enjoy, record_video)."""
+    """
+    Add our algorithms and their samplers to rl-zoo3's shared tables (train, enjoy, record_video), and
+    our schedule keys (:data:`SCHEDULE_KEYS`) to its ExperimentManager's conversion of ``lin_`` strings.
+    """
     from rl_zoo3 import hyperparams_opt, utils
+    from rl_zoo3.exp_manager import ExperimentManager
 
     utils.ALGOS.update(ALGORITHMS)
+    if not hasattr(ExperimentManager, "_zoo_preprocess_schedules"):
+        ExperimentManager._zoo_preprocess_schedules = staticmethod(ExperimentManager._preprocess_schedules)
+        ExperimentManager._preprocess_schedules = staticmethod(preprocess_schedules)
     hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
     hyperparams_opt.HYPERPARAMS_CONVERTER.update({name: _identity for name in SAMPLERS})
 

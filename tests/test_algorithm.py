@@ -214,6 +214,24 @@ def test_learning_rate_schedule_reaches_the_optimiser():
     assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_exploration_noise_schedule_reaches_the_executed_actions(tmp_path):
+    # 0.5 falling to 0 at half of the run: the noise (executed - expert) shrinks, then vanishes.
+    from stable_baselines3.common.utils import LinearSchedule
+
+    model = make_model(exploration_noise=LinearSchedule(0.5, 0.0, 0.5), learning_starts=50)
+    model.learn(200)
+    buffer = model.replay_buffer
+    noise = np.abs(buffer.actions[:200, 0] - buffer.expert_actions[:200, 0]).squeeze(-1)  # (200,)
+    # Planned steps 50-99 are at progress 0.75-0.5: std 0.25 falling to 0 (noise is clipped at the box).
+    assert noise[50:75].mean() > 0.05 and noise[50:75].mean() > 2 * noise[75:100].mean()
+    np.testing.assert_array_equal(noise[100:], 0.0)  # std 0 from step 100, at progress 0.5
+    # It is saved with the model, and bad values are refused before any work.
+    model.save(tmp_path / "m")
+    assert CriticPI2.load(tmp_path / "m").exploration_noise_schedule(1.0) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="exploration_noise"):
+        make_model(exploration_noise=-0.1)
+
+
 def test_known_rewards_refuse_vec_normalize():
     from stable_baselines3.common.vec_env import VecNormalize
 
