@@ -32,7 +32,10 @@ InvertedPendulum-v5:
   n_timesteps: 10000
   # More exploration breaks the lean-and-drift habit (pole held at a constant tilt, cart
   # accelerating into the rail): seeds 0-4 scored 1000 by 1,500 steps on 4 and 3 of 5 in two runs (0.1: 2 of 5).
-  exploration_noise: 0.5
+  # Falling linearly to 0 over the run: with a constant 0.5 every training episode ends within ~40 steps,
+  # so the late 1000-step evaluations drift into states the critic never saw and 13 of 45 evaluations
+  # at 3k-10k (seeds 0-14) fell below 990; decaying, 4 of 45 (README, sample efficiency).
+  exploration_noise: lin_0.5
   # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
   # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
   recent_window: 500

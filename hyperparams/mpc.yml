@@ -15,7 +15,7 @@ default: &default
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
-  exploration_noise: 0.5
+  exploration_noise: lin_0.5
   recent_window: 500
   recent_growth: 0.3
   vtrace_steps: 10

@@ -154,19 +154,31 @@ def test_learns_inverted_pendulum():
     """
     from pathlib import Path
 
-    from sb3_criticpi2.zoo import hyperparams_entry, load_hyperparams
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_criticpi2.zoo import hyperparams_entry, load_hyperparams, preprocess_schedules
 
     th.set_num_threads(1)
     path = str(Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml")
     _, entry = hyperparams_entry(load_hyperparams(path), "InvertedPendulum-v5", path)
-    params = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")}
+    params = preprocess_schedules({k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")})
     model = CriticPI2("MlpPolicy", gym.make("InvertedPendulum-v5"), seed=0, **params)
     eval_env = make_vec_env("InvertedPendulum-v5", n_envs=5, seed=100)
     returns = []
-    while model.num_timesteps < 2000 and max(returns, default=0.0) < 500:
-        model.learn(250, reset_num_timesteps=False)
-        returns.append(evaluate_policy(model, eval_env, n_eval_episodes=5, deterministic=True)[0])
-    assert max(returns) >= 500, returns
+
+    class EvaluateUntil500(BaseCallback):
+        """At each rollout's start from 250 to 2,000 steps (after an update); stops at 500 or after 2,000."""
+
+        def _on_rollout_start(self) -> None:
+            if 250 * (len(returns) + 1) <= self.num_timesteps <= 2000:
+                returns.append(evaluate_policy(model, eval_env, n_eval_episodes=5, deterministic=True)[0])
+
+        def _on_step(self) -> bool:
+            return max(returns, default=0.0) < 500 and self.num_timesteps <= 2000
+
+    # The entry's whole run, as a user runs it, so the exploration-noise schedule is the benchmark's.
+    model.learn(entry["n_timesteps"], callback=EvaluateUntil500())
+    assert len(returns) <= 8 and max(returns) >= 500, returns
 
 
 def test_logs_losses_and_planner_statistics(tmp_path):

@@ -47,6 +47,16 @@ def test_enjoy_runs_a_trained_agent(logs, capsys):
     assert "Loading" in capsys.readouterr().out
 
 
+def test_a_schedule_in_the_yaml_reaches_the_model(logs):
+    # criticpi2.yml's InvertedPendulum entry: exploration_noise: lin_0.5, through the zoo's own conversion.
+    from sb3_criticpi2 import CriticPI2
+
+    model = CriticPI2.load(logs / "criticpi2" / f"{ENV}_1" / f"{ENV}.zip")
+    assert callable(model.exploration_noise)
+    assert model.exploration_noise_schedule(1.0) == pytest.approx(0.5)
+    assert model.exploration_noise_schedule(0.5) == pytest.approx(0.25)
+
+
 def test_finished_runs_need_the_requested_steps(logs):
     done = benchmark.finished_runs(logs)
     assert {run.algo for run in done} == set(ALGOS)
