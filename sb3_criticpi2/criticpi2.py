@@ -379,7 +379,8 @@ class CriticPI2(OffPolicyAlgorithm):
             result = self.policy.plan(obs, deterministic=False)
             elapsed_ms = 1000.0 * (time.perf_counter() - start)
             expert_t = result.action
-            exploration_noise = float(self.exploration_noise_schedule(self._current_progress_remaining))
+            # A last rollout of train_freq steps can run past total_timesteps (progress < 0): the schedule's end holds.
+            exploration_noise = float(self.exploration_noise_schedule(max(0.0, self._current_progress_remaining)))
             if not exploration_noise >= 0.0:
                 raise ValueError(f"The exploration_noise schedule gave {exploration_noise!r}; it must be >= 0")
             noise_std = exploration_noise if exploration_noise > 0 else self.actor_std

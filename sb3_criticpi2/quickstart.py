@@ -16,6 +16,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_criticpi2.criticpi2 import CriticPI2
+from sb3_criticpi2.zoo import preprocess_schedules
 
 HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml"
 
@@ -41,6 +42,7 @@ def main() -> None:
             params = dict((yaml.safe_load(f) or {}).get(args.env, {}))
     for key in ("n_timesteps", "policy", "n_envs"):
         params.pop(key, None)
+    params = preprocess_schedules(params)  # "lin_0.5" as the zoo reads it: over this run's --n-timesteps
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)

@@ -242,6 +242,14 @@ def test_exploration_noise_schedule_reaches_the_executed_actions(tmp_path):
     assert CriticPI2.load(tmp_path / "m").exploration_noise_schedule(1.0) == pytest.approx(0.5)
     with pytest.raises(ValueError, match="exploration_noise"):
         make_model(exploration_noise=-0.1)
+    # rl-zoo3's lin_0.5 is 0.5 * progress: past total_timesteps (the last rollout of 50 steps ends at
+    # 150 of 120) progress is negative, and the noise stays at the schedule's end, 0.
+    from rl_zoo3.utils import SimpleLinearSchedule
+
+    model = make_model(exploration_noise=SimpleLinearSchedule(0.5))
+    model.learn(120)
+    buffer = model.replay_buffer
+    np.testing.assert_array_equal(buffer.actions[120:150], buffer.expert_actions[120:150])
 
 
 def test_known_rewards_refuse_vec_normalize():

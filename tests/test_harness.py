@@ -146,3 +146,15 @@ def test_optimize_samples_our_hyperparameters(tmp_path):
     (report_csv,) = (tmp_path / "criticpi2").glob("report_*.csv")
     header = report_csv.read_text().splitlines()[0]
     assert "params_n_samples" in header and "params_horizon" in header
+
+
+def test_quickstart_trains_with_the_yaml_entry(tmp_path, monkeypatch, capsys):
+    # The README's main job (make train-ip), shortened: the entry's schedule strings must be turned into schedules.
+    from sb3_criticpi2 import CriticPI2, quickstart
+
+    out = tmp_path / "quickstart"
+    monkeypatch.setattr("sys.argv", ["quickstart", "--n-timesteps", "300", "--eval-episodes", "1", "--output", str(out)])
+    quickstart.main()
+    assert "evaluation return" in capsys.readouterr().out
+    assert CriticPI2.load(out / "criticpi2.zip").exploration_noise_schedule(1.0) == pytest.approx(0.5)
+    assert list((out / "tb").iterdir())
