@@ -10,7 +10,8 @@ IDP=InvertedDoublePendulum-v5
 B="python -m sb3_criticpi2.benchmark -f $LOGS --n-jobs 1"
 E5="--eval-episodes 5 --n-eval-envs 5"
 (
-  $B --algos criticpi2 --envs $IP --seeds 0 1 2 3 4 -n 3000 --eval-freq 500 $E5
+  # The yaml's 10,000 steps: its exploration-noise schedule (lin_0.5) runs over -n.
+  $B --algos criticpi2 --envs $IP --seeds 0 1 2 3 4 -n 10000 --eval-freq 500 $E5
   $B --algos criticpi2 --envs $IDP --seeds 0 1 2 3 4 -n 5000 --eval-freq 500 $E5
   $B --algos sac --envs $IP $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 1000 $E5
 ) > "$LOGS.chain_a.out" 2>&1 &
