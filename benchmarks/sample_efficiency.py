@@ -8,9 +8,10 @@ Example::
 
 Each run is a separate process with ``torch.set_num_threads(1)``. Hyperparameters come from
 ``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``; schedules
-are written as in rl-zoo3 (``learning_rate: lin_0.001``, ``exploration_noise: lin_0.5``). Every run is
-one ``learn(n_timesteps)`` call, as a user runs it (so schedules see the whole run); the model is evaluated after the update
-that follows each evaluation step, and a ``--max-steps`` cut stops the run there.
+are written as in rl-zoo3 (``learning_rate: lin_0.001``, ``exploration_noise: lin_0.5``). Every run
+is one ``learn(n_timesteps)`` call, as a user runs it (so schedules see the whole run); the model is
+evaluated after the update that follows each evaluation step, and a ``--max-steps`` cut stops the
+run there.
 """
 
 import argparse

@@ -2,6 +2,7 @@
 
 import io
 import math
+import numbers
 import os
 import pathlib
 import time
@@ -297,12 +298,12 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.recent_growth > 0 and window is None:
             raise ValueError("recent_growth grows the recent window: set recent_window too (its smallest size)")
         noise = self.exploration_noise
-        if not callable(noise) and (isinstance(noise, (bool, str)) or not isinstance(noise, (int, float)) or not noise >= 0):
+        if not callable(noise) and (isinstance(noise, bool) or not isinstance(noise, numbers.Real) or not noise >= 0):
             raise ValueError(
                 f"exploration_noise must be a float >= 0 or a schedule (a callable of the remaining progress), got "
                 f"{noise!r}; a zoo file's 'lin_0.5' is turned into a schedule by sb3_criticpi2.zoo.preprocess_schedules"
             )
-        self.exploration_noise_schedule = FloatSchedule(self.exploration_noise)
+        self.exploration_noise_schedule = FloatSchedule(noise if callable(noise) else float(noise))
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
