@@ -78,7 +78,8 @@ class CriticPI2(OffPolicyAlgorithm):
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
         than the mixture of all past policies, while the rest keeps older data in view. None: off
-    :param recent_fraction: share of each batch drawn from the ``recent_window`` newest steps
+    :param recent_fraction: share of each batch drawn from the ``recent_window`` newest steps; a float in
+        [0, 1], or a schedule of the remaining progress (as ``exploration_noise``)
     :param recent_growth: the window grows with the data: it spans
         ``max(recent_window, ceil(recent_growth * stored steps))`` newest steps (0: fixed size)
     :param rho_bar: truncation level of the V-trace importance weights
@@ -138,7 +139,7 @@ class CriticPI2(OffPolicyAlgorithm):
         exploration_noise: float | Schedule = 0.1,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
-        recent_fraction: float = 0.5,
+        recent_fraction: float | Schedule = 0.5,
         recent_growth: float = 0.0,
         rho_bar: float = 1.0,
         c_bar: float = 1.0,
@@ -291,8 +292,12 @@ class CriticPI2(OffPolicyAlgorithm):
         window = self.recent_window
         if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
             raise ValueError(f"recent_window must be None or an integer >= 1 (env steps per env), got {window!r}")
-        if not 0.0 <= self.recent_fraction <= 1.0:
-            raise ValueError(f"recent_fraction must be in [0, 1], got {self.recent_fraction!r}")
+        fraction = self.recent_fraction
+        if not callable(fraction) and (
+            isinstance(fraction, bool) or not isinstance(fraction, numbers.Real) or not 0.0 <= fraction <= 1.0
+        ):
+            raise ValueError(f"recent_fraction must be in [0, 1] or a schedule, got {fraction!r}")
+        self.recent_fraction_schedule = FloatSchedule(fraction if callable(fraction) else float(fraction))
         if not 0.0 <= self.recent_growth <= 1.0:
             raise ValueError(f"recent_growth must be in [0, 1], got {self.recent_growth!r}")
         if self.recent_growth > 0 and window is None:
@@ -481,9 +486,14 @@ class CriticPI2(OffPolicyAlgorithm):
         window = self.recent_window
         if window is not None and self.recent_growth > 0:
             window = max(window, math.ceil(self.recent_growth * self.replay_buffer.size()))
+        recent_fraction = float(self.recent_fraction_schedule(max(0.0, self._current_progress_remaining)))
+        if not 0.0 <= recent_fraction <= 1.0:
+            raise ValueError(f"The recent_fraction schedule gave {recent_fraction!r}; it must be in [0, 1]")
+        if window is not None:
+            self.logger.record("train/recent_fraction", recent_fraction)
         for _ in range(gradient_steps):
             seq = self.replay_buffer.sample_sequences(
-                batch_size, self.vtrace_steps, self._vec_normalize_env, window, self.recent_fraction
+                batch_size, self.vtrace_steps, self._vec_normalize_env, window, recent_fraction
             )
             obs = seq.observations.float()  # (B, n, obs_dim)
             next_obs = seq.next_observations.float()  # (B, n, obs_dim)

@@ -57,7 +57,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
 
 # Our constructor arguments that take a schedule, written in a zoo file as rl-zoo3 writes them for
 # ``learning_rate`` (``lin_0.5``: 0.5 falling linearly to 0 over the run).
-SCHEDULE_KEYS = ("exploration_noise",)
+SCHEDULE_KEYS = ("exploration_noise", "recent_fraction")
 
 
 def preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:

@@ -143,6 +143,12 @@ def test_recent_window_reaches_the_sampler_and_bad_values_fail(monkeypatch):
     calls.clear()
     make_model(recent_window=40, recent_fraction=0.25, recent_growth=0.3, gradient_steps=1).learn(200)
     assert calls == [(3, None, 40, 0.25), (3, None, 45, 0.25), (3, None, 60, 0.25)]
+    # A schedule (rl-zoo3's lin_0.8): the share at each update is 0.8 * remaining progress.
+    from rl_zoo3.utils import SimpleLinearSchedule
+
+    calls.clear()
+    make_model(recent_window=40, recent_fraction=SimpleLinearSchedule(0.8), gradient_steps=1).learn(200)
+    assert [c[3] for c in calls] == pytest.approx([0.4, 0.2, 0.0])  # updates after 100, 150, 200 of 200 steps
 
 
 def test_learns_inverted_pendulum():
