@@ -50,7 +50,7 @@ def test_each_ablation_is_criticpi2_with_one_switch_off(ablation, env_id):
     assert {k: v for k, v in ablated.items() if k != key} == {k: v for k, v in reference.items() if k != key}
 
 
-def test_exploration_noise_schedules_in_a_zoo_file():
+def test_schedules_in_a_zoo_file():
     # "lin_0.5" is turned into rl-zoo3's linear schedule, by our function and, after register(), by the zoo's.
     from rl_zoo3.exp_manager import ExperimentManager
 
@@ -58,12 +58,25 @@ def test_exploration_noise_schedules_in_a_zoo_file():
 
     register()
     for convert in (preprocess_schedules, ExperimentManager._preprocess_schedules):
-        params = convert({"exploration_noise": "lin_0.5", "learning_rate": "lin_0.001"})
+        params = convert({"exploration_noise": "lin_0.5", "recent_fraction": "lin_0.75", "learning_rate": "lin_0.001"})
         assert params["exploration_noise"](1.0) == pytest.approx(0.5)
         assert params["exploration_noise"](0.5) == pytest.approx(0.25)
+        assert params["recent_fraction"](0.5) == pytest.approx(0.375)
         assert params["learning_rate"](0.5) == pytest.approx(5e-4)  # the zoo's own keys still work
         assert convert({"exploration_noise": 0.1})["exploration_noise"] == 0.1
     with pytest.raises(ValueError, match=r"exploration_noise.*'cos_0\.5'"):
         preprocess_schedules({"exploration_noise": "cos_0.5"})
     with pytest.raises(ValueError, match=r"exploration_noise.*preprocess_schedules"):
         CriticPI2("MlpPolicy", "InvertedPendulum-v5", exploration_noise="lin_0.5")
+
+
+@pytest.mark.parametrize("env_id", ENVS)
+def test_each_criticpi2_entry_builds_a_model(env_id):
+    # The yaml as the zoo and the benchmarks read it: every value (schedules included) is accepted.
+    from sb3_criticpi2.zoo import preprocess_schedules
+
+    entry = yaml.safe_load((HYPERPARAMS / "criticpi2.yml").read_text())[env_id]
+    params = preprocess_schedules({k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")})
+    model = CriticPI2("MlpPolicy", env_id, **params)
+    expected = {"InvertedPendulum-v5": (0.5, 0.5), "InvertedDoublePendulum-v5": (0.1, 0.5)}[env_id]
+    assert (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0)) == pytest.approx(expected)
