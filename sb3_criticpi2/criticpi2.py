@@ -33,6 +33,21 @@ SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
 REWARD_MODELS = ("auto", "known", "learned")
 
 
+def _schedule(name: str, value: Any, high: float = math.inf) -> Schedule:
+    """
+    :param name: the constructor argument, for the message
+    :param value: a number in ``[0, high]`` or a schedule of the remaining progress
+    :param high: largest allowed number
+    :return: the value as a schedule
+    """
+    if not callable(value) and (isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= value <= high):
+        raise ValueError(
+            f"{name} must be a number in [0, {high}] or a schedule (a callable of the remaining progress), got "
+            f"{value!r}; a zoo file's 'lin_0.5' is turned into a schedule by sb3_criticpi2.zoo.preprocess_schedules"
+        )
+    return FloatSchedule(value if callable(value) else float(value))
+
+
 class CriticPI2(OffPolicyAlgorithm):
     """
     Critic PI2: model-based RL that plans every action with PI2 through a learned delta dynamics model,
@@ -292,23 +307,12 @@ class CriticPI2(OffPolicyAlgorithm):
         window = self.recent_window
         if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
             raise ValueError(f"recent_window must be None or an integer >= 1 (env steps per env), got {window!r}")
-        fraction = self.recent_fraction
-        if not callable(fraction) and (
-            isinstance(fraction, bool) or not isinstance(fraction, numbers.Real) or not 0.0 <= fraction <= 1.0
-        ):
-            raise ValueError(f"recent_fraction must be in [0, 1] or a schedule, got {fraction!r}")
-        self.recent_fraction_schedule = FloatSchedule(fraction if callable(fraction) else float(fraction))
+        self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)
         if not 0.0 <= self.recent_growth <= 1.0:
             raise ValueError(f"recent_growth must be in [0, 1], got {self.recent_growth!r}")
         if self.recent_growth > 0 and window is None:
             raise ValueError("recent_growth grows the recent window: set recent_window too (its smallest size)")
-        noise = self.exploration_noise
-        if not callable(noise) and (isinstance(noise, bool) or not isinstance(noise, numbers.Real) or not noise >= 0):
-            raise ValueError(
-                f"exploration_noise must be a float >= 0 or a schedule (a callable of the remaining progress), got "
-                f"{noise!r}; a zoo file's 'lin_0.5' is turned into a schedule by sb3_criticpi2.zoo.preprocess_schedules"
-            )
-        self.exploration_noise_schedule = FloatSchedule(noise if callable(noise) else float(noise))
+        self.exploration_noise_schedule = _schedule("exploration_noise", self.exploration_noise)
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
@@ -385,10 +389,7 @@ class CriticPI2(OffPolicyAlgorithm):
             result = self.policy.plan(obs, deterministic=False)
             elapsed_ms = 1000.0 * (time.perf_counter() - start)
             expert_t = result.action
-            # A last rollout of train_freq steps can run past total_timesteps (progress < 0): the schedule's end holds.
-            exploration_noise = float(self.exploration_noise_schedule(max(0.0, self._current_progress_remaining)))
-            if not exploration_noise >= 0.0:
-                raise ValueError(f"The exploration_noise schedule gave {exploration_noise!r}; it must be >= 0")
+            exploration_noise = self._scheduled("exploration_noise", self.exploration_noise_schedule)
             noise_std = exploration_noise if exploration_noise > 0 else self.actor_std
             if exploration_noise > 0:
                 noise = th.randn(expert_t.shape, generator=self.policy.generator, device=expert_t.device)
@@ -427,6 +428,19 @@ class CriticPI2(OffPolicyAlgorithm):
                         "episode before such states."
                     )
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _scheduled(self, name: str, schedule: Schedule, high: float = math.inf) -> float:
+        """
+        :param name: the argument the schedule came from, for the message
+        :param schedule: a schedule of the remaining progress
+        :param high: largest allowed value (the smallest is 0)
+        :return: its value now; a last rollout of ``train_freq`` steps can run past ``total_timesteps``
+            (progress < 0), where the schedule's end holds
+        """
+        value = float(schedule(max(0.0, self._current_progress_remaining)))
+        if not 0.0 <= value <= high:
+            raise ValueError(f"The {name} schedule gave {value!r}; it must be in [0, {high}]")
+        return value
 
     # -------------------------------------------------------------- training
 
@@ -486,9 +500,7 @@ class CriticPI2(OffPolicyAlgorithm):
         window = self.recent_window
         if window is not None and self.recent_growth > 0:
             window = max(window, math.ceil(self.recent_growth * self.replay_buffer.size()))
-        recent_fraction = float(self.recent_fraction_schedule(max(0.0, self._current_progress_remaining)))
-        if not 0.0 <= recent_fraction <= 1.0:
-            raise ValueError(f"The recent_fraction schedule gave {recent_fraction!r}; it must be in [0, 1]")
+        recent_fraction = self._scheduled("recent_fraction", self.recent_fraction_schedule, high=1.0)
         if window is not None:
             self.logger.record("train/recent_fraction", recent_fraction)
         for _ in range(gradient_steps):
