@@ -5,7 +5,8 @@ Times ``model.predict`` of Critic PI2 at its defaults, its actor-only path (``pl
 PI2 with horizon 50 (the same K and M, open-loop sequences, Monte Carlo scoring), random-shooting MPC
 with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and interleaved in
 rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in one batched call (ms
-per env step). Networks are untrained: the cost of a step does not depend on the weights. The table
+per env step), and with 16 envs again with float32 planning networks (``bf16_planning=False``; the
+default rounds the hidden GEMMs' inputs of batches of 64 samples or more to bfloat16 where the CPU has AMX). Networks are untrained: the cost of a step does not depend on the weights. The table
 also gives each planner's multiply-accumulates per env step (the FLOP floor).
 
 Example::
@@ -26,6 +27,7 @@ from torch import nn
 
 from sb3_criticpi2 import MPC, PI2, CriticPI2
 from sb3_criticpi2.planner import PlannerConfig
+from sb3_criticpi2.planning_networks import amx_available
 
 PAPER_RATIOS = {"pi2_h50": 78.0, "mpc_h50_k1000": 88.0}  # paper Table 3: PI2 1.09 s, MPC 1.22 s vs 0.0139 s
 
@@ -78,9 +80,11 @@ def main() -> None:
         "criticpi2_actor_only": CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(plan_in_predict=False)),
         "ddpg": DDPG("MlpPolicy", env_id, seed=0),
     }
+    fp32 = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(bf16_planning=False))
     slow = {"pi2_h50", "mpc_h50_k1000"}
     times: dict[str, list[float]] = {name: [] for name in models}
-    batched = {f"criticpi2_{n}envs_per_env": n for n in (1, 4, 16)}
+    batched = {f"criticpi2_{n}envs_per_env": (models["criticpi2"], n) for n in (1, 4, 16)}
+    batched["criticpi2_16envs_fp32_per_env"] = (fp32, 16)
     times.update({name: [] for name in batched})
     # Rounds of blocks: each variant runs ``--block`` consecutive calls per round (the first one
     # untimed, it pays for the caches the other variants evicted); PI2 and MPC every tenth round.
@@ -96,11 +100,11 @@ def main() -> None:
                 model.predict(x, deterministic=False)
                 if r >= 0 and j > 0:
                     times[name].append(1000.0 * (time.perf_counter() - start))
-        for name, n in batched.items():
+        for name, (model, n) in batched.items():
             for j in range(block):
                 x = obs[(max(r, 0) * block + j) % (len(obs) - n) :][:n]
                 start = time.perf_counter()
-                models["criticpi2"].predict(x, deterministic=False)
+                model.predict(x, deterministic=False)
                 if r >= 0 and j > 0:
                     times[name].append(1000.0 * (time.perf_counter() - start) / n)
     rows = {}
@@ -111,7 +115,9 @@ def main() -> None:
         rows[name]["macs_per_step"] = planner_macs(models[name])
 
     cfg = {k: v for k, v in vars(models["criticpi2"].policy.planner_config).items()}
+    bf16 = models["criticpi2"].policy.planning_networks().bf16
     print(f"{env_id}, torch threads {args.threads}, Critic PI2 planner {cfg}, net_arch {models['criticpi2'].policy.net_arch}")
+    print(f"AMX: {amx_available()}, bfloat16 hidden GEMMs (batches >= 64 samples) in the default: {bf16}")
     print("| variant | median ms/step | p90 ms/step | mean ms/step | steps timed | MACs/step |\n|---|---|---|---|---|---|")
     for name, r in rows.items():
         mac = f"{r['macs_per_step'] / 1e6:.1f}M" if "macs_per_step" in r else ""
@@ -122,7 +128,7 @@ def main() -> None:
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         with open(args.output, "w") as f:
-            json.dump({"env": env_id, "threads": args.threads, "planner": cfg, "rows": rows}, f, indent=1)
+            json.dump({"env": env_id, "threads": args.threads, "planner": cfg, "bf16": bf16, "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,12 @@ layers (one core, AVX-512), while for a few samples (one env's last iterations) 
 ``h' = h W^T + b`` is faster. The feature-major blocks carry a last row of ones, so the bias is one
 more column of the weight, ``h' = [W | b] [h; 1]``: ``addmm`` would first copy the bias over the
 whole output block (about 5 % of a 256 x 256 layer at 128-512 samples).
+
+With ``bf16`` set, the hidden-to-hidden GEMMs of batches of at least ``BF16_MIN_SAMPLES`` samples
+round their inputs to bfloat16 inside oneDNN (``torch.backends.mkldnn.matmul.fp32_precision``),
+accumulate and return float32; the first layer (the raw state) and the output layer stay float32.
+On a CPU with AMX tiles such a 256 x 257 by 257 x N product runs 1.9x faster at N = 128 and 2.6x at
+N = 512, with a relative error of ~2.4e-3 (random inputs).
 """
 
 import functools
@@ -25,6 +31,23 @@ from torch.nn import functional as F
 
 # Batches of at least this many samples run feature-major (the hidden layers' crossover lies between 24 and 32).
 FEATURE_MAJOR_MIN_SAMPLES = 32
+
+# Hidden-to-hidden GEMMs of at least this many samples may take bfloat16 inputs (``bf16``). oneDNN rounds
+# the weight again at every call: planning 4 envs (iterations of 128, 64 and 32 samples) took 0.705 ms
+# per env with this threshold, 0.734 with 64 and 0.777 with 32 (float32: 0.704); 16 envs 0.373 (0.496).
+BF16_MIN_SAMPLES = 128
+
+
+def bf16_supported() -> bool:
+    """:return: whether torch can round float32 GEMM inputs to bfloat16 (torch >= 2.9's oneDNN flag)."""
+    return hasattr(getattr(th.backends.mkldnn, "matmul", None), "fp32_precision")
+
+
+def amx_available() -> bool:
+    """:return: whether this CPU has AMX tiles (where bfloat16 GEMMs pay) and torch can use them for float32."""
+    probe = getattr(th.cpu, "_is_amx_tile_supported", None)
+    return bf16_supported() and bool(probe is not None and probe())
+
 
 # In place: every activation overwrites a fresh layer output (the feature-major rows above the row
 # of ones), so no second activation block is allocated per layer (about 1 % of planning with 16 envs).
@@ -69,6 +92,22 @@ class Linear(NamedTuple):
         """
         return th.mm(self.weight_bias, x) if out is None else th.mm(self.weight_bias, x, out=out)
 
+    def rows_bf16(self, x: th.Tensor, out: th.Tensor) -> th.Tensor:
+        """
+        :meth:`rows` with the inputs rounded to bfloat16 (float32 accumulation and result; oneDNN).
+
+        :param x: (in + 1, N), feature-major with a last row of ones
+        :param out: where to write the result, (out, N) (contiguous)
+        :return: ``out``
+        """
+        matmul = th.backends.mkldnn.matmul
+        previous = matmul.fp32_precision
+        matmul.fp32_precision = "bf16"  # read at the call: 0.3 us to set, restored at once
+        try:
+            return th.mm(self.weight_bias, x, out=out)
+        finally:
+            matmul.fp32_precision = previous
+
     def __call__(self, x: th.Tensor) -> th.Tensor:
         """
         :param x: (N, in), sample-major
@@ -106,6 +145,7 @@ def _run(
     layers: list[Linear],
     act: Callable[[th.Tensor], th.Tensor],
     blocks: list[tuple[th.Tensor, th.Tensor]] | None = None,
+    bf16: bool = False,
 ) -> th.Tensor:
     """
     An MLP: activation after every layer but the last.
@@ -113,6 +153,7 @@ def _run(
     :param x: (in + 1, N) with a last row of ones if feature-major (``blocks`` given), else (N, in)
     :param blocks: feature-major: per hidden layer, the block for its output with its row of ones,
         (hidden + 1, N), and the view of its other rows; None: sample-major
+    :param bf16: feature-major: the hidden-to-hidden layers take bfloat16 inputs (:meth:`Linear.rows_bf16`)
     :return: (out, N) if feature-major, else (N, out)
     """
     *hidden, out = layers
@@ -120,8 +161,9 @@ def _run(
         for layer in hidden:
             x = act(layer(x))
         return out(x)
-    for layer, (block, top) in zip(hidden, blocks, strict=True):
-        act(layer.rows(x, out=top))  # in place, the row of ones untouched
+    for i, (layer, (block, top)) in enumerate(zip(hidden, blocks, strict=True)):
+        # In place, the row of ones untouched; the first layer reads the state itself: always float32.
+        act(layer.rows_bf16(x, out=top) if bf16 and i > 0 else layer.rows(x, out=top))
         x = block
     return out.rows(x)  # a new tensor: the caller may keep it
 
@@ -136,9 +178,14 @@ class PlanningNetworks:
     :param dynamics: the policy's ``DynamicsModel``
     :param actor: the policy's ``Actor``
     :param critic: the policy's ``ValueCritic``
+    :param bf16: round the inputs of the hidden-to-hidden GEMMs of batches of at least
+        ``BF16_MIN_SAMPLES`` samples to bfloat16 (see the module's docstring)
     """
 
-    def __init__(self, dynamics: nn.Module, actor: nn.Module, critic: nn.Module):
+    def __init__(self, dynamics: nn.Module, actor: nn.Module, critic: nn.Module, bf16: bool = False):
+        if bf16 and not bf16_supported():
+            raise ValueError(f"bfloat16 planning needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
+        self.bf16 = bf16
         obs_mean, obs_std = dynamics.obs_normalizer.mean, dynamics.obs_normalizer.std
 
         self._dyn, self._dyn_act = _layers(dynamics.net, obs_mean, obs_std)
@@ -183,6 +230,10 @@ class PlanningNetworks:
                 found.append(self._blocks[shared])
         return found
 
+    def _bf16_for(self, n: int) -> bool:
+        """:return: whether a feature-major batch of ``n`` samples takes bfloat16 hidden inputs."""
+        return self.bf16 and n >= BF16_MIN_SAMPLES
+
     def _with_ones(self, *blocks: th.Tensor) -> th.Tensor:
         """:return: feature-major blocks, (dim_i, N), stacked over a row of ones, (sum dim_i + 1, N)."""
         key = (blocks[0].shape[1], th.is_inference_mode_enabled())
@@ -193,22 +244,24 @@ class PlanningNetworks:
 
     def dynamics(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """:return: predicted next observation, (N, obs_dim)."""
-        columns = obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES
+        n = obs.shape[0]
+        columns = n >= FEATURE_MAJOR_MIN_SAMPLES
         if columns:
             obs = obs.t()  # (obs_dim, N)
             x = self._with_ones(obs, action.t())  # (obs_dim + act_dim + 1, N)
-            blocks = self._hidden_blocks(self._dyn, x.shape[1])
+            blocks = self._hidden_blocks(self._dyn, n)
         else:
             x, blocks = th.cat([obs, action], dim=1), None  # (N, obs_dim + act_dim)
-        next_obs = _run(x, self._dyn, self._dyn_act, blocks).add_(obs)
+        next_obs = _run(x, self._dyn, self._dyn_act, blocks, self._bf16_for(n)).add_(obs)
         if self._clip_states:
             next_obs = th.clamp(next_obs, *self._state_bounds[columns])
         return next_obs.t() if columns else next_obs
 
     def _state_mlp(self, obs: th.Tensor, layers: list[Linear], act: Callable[[th.Tensor], th.Tensor]) -> th.Tensor:
         """:return: an MLP of the state, (dim, N) feature-major for N >= ``FEATURE_MAJOR_MIN_SAMPLES``, else (N, dim)."""
-        if obs.shape[0] >= FEATURE_MAJOR_MIN_SAMPLES:
-            return _run(self._with_ones(obs.t()), layers, act, self._hidden_blocks(layers, obs.shape[0]))
+        n = obs.shape[0]
+        if n >= FEATURE_MAJOR_MIN_SAMPLES:
+            return _run(self._with_ones(obs.t()), layers, act, self._hidden_blocks(layers, n), self._bf16_for(n))
         return _run(obs, layers, act)
 
     def actor(self, obs: th.Tensor) -> th.Tensor:

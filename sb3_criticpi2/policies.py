@@ -11,7 +11,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
-from sb3_criticpi2.planning_networks import PlanningNetworks
+from sb3_criticpi2.planning_networks import PlanningNetworks, amx_available, bf16_supported
 from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
 
 
@@ -303,6 +303,11 @@ class CriticPI2Policy(BasePolicy):
     :param termination_fn: known ``done(s')``, or None to learn it
     :param outcome_fn: optional fused ``(s, a, s') -> (r, done)`` equal to the two known functions
     :param plan_in_predict: plan in ``predict``; False gives the actor-only fast path
+    :param bf16_planning: round the inputs of the planning networks' hidden-to-hidden GEMMs to
+        bfloat16 (float32 accumulation and results) in batches of at least 128 samples, i.e. when 4 or
+        more envs are planned in one call; smaller batches (one env), the first and output layers and
+        training stay float32. None: where the CPU has AMX tiles (2.3x faster GEMMs at 256 samples),
+        else False. True needs torch >= 2.9
     :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer arguments besides the learning rate
@@ -322,6 +327,7 @@ class CriticPI2Policy(BasePolicy):
         termination_fn: TerminationFn | None = None,
         outcome_fn: OutcomeFn | None = None,
         plan_in_predict: bool = True,
+        bf16_planning: bool | None = None,
         planner_seed: int = 0,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -345,6 +351,11 @@ class CriticPI2Policy(BasePolicy):
         self.termination_fn = termination_fn
         self.outcome_fn = outcome_fn
         self.plan_in_predict = plan_in_predict
+        if not (bf16_planning is None or isinstance(bf16_planning, (bool, np.bool_))):
+            raise ValueError(f"bf16_planning must be True, False or None (where the CPU has AMX), got {bf16_planning!r}")
+        if bf16_planning and not bf16_supported():
+            raise ValueError(f"bf16_planning=True needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
+        self.bf16_planning = bf16_planning
         self.generator = th.Generator()
         self._eval_generator = th.Generator()
         self.planner_seed = planner_seed
@@ -406,6 +417,7 @@ class CriticPI2Policy(BasePolicy):
                 termination_fn=self.termination_fn,
                 outcome_fn=self.outcome_fn,
                 plan_in_predict=self.plan_in_predict,
+                bf16_planning=self.bf16_planning,
                 planner_seed=self.planner_seed,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
@@ -462,7 +474,8 @@ class CriticPI2Policy(BasePolicy):
             self._planning_tensors = [t for m in modules for t in (*m.parameters(), *m.buffers())]
         versions = (self._optimizer_steps, *((t.data_ptr(), t._version) for t in self._planning_tensors))
         if self._planning_cache is None or self._planning_cache[0] != versions:
-            self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic))
+            bf16 = amx_available() if self.bf16_planning is None else self.bf16_planning
+            self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic, bf16=bf16))
         return self._planning_cache[1]
 
     def plan(self, obs: th.Tensor, deterministic: bool = False) -> PlanResult:
