@@ -4,10 +4,12 @@ Planning cost per env step of ``predict`` on InvertedDoublePendulum-v5, one proc
 Times ``model.predict`` of Critic PI2 at its defaults, its actor-only path (``plan_in_predict=False``),
 PI2 with horizon 50 (the same K and M, open-loop sequences, Monte Carlo scoring), random-shooting MPC
 with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and interleaved in
-rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in one batched call (ms
-per env step), and with 16 envs again with float32 planning networks (``bf16_planning=False``; the
-default rounds the hidden GEMMs' inputs of batches of 64 samples or more to bfloat16 where the CPU has AMX). Networks are untrained: the cost of a step does not depend on the weights. The table
-also gives each planner's multiply-accumulates per env step (the FLOP floor).
+rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in
+one batched call (ms per env step), and with 16 envs again with float32 planning networks
+(``bf16_planning=False``; the default rounds the inputs of the hidden GEMMs of batches of 128
+samples or more to bfloat16 where the CPU has AMX). Networks are untrained: the cost of a step does
+not depend on the weights. The table also gives each planner's multiply-accumulates per env step
+(the FLOP floor).
 
 Example::
 
@@ -117,7 +119,7 @@ def main() -> None:
     cfg = {k: v for k, v in vars(models["criticpi2"].policy.planner_config).items()}
     bf16 = models["criticpi2"].policy.planning_networks().bf16
     print(f"{env_id}, torch threads {args.threads}, Critic PI2 planner {cfg}, net_arch {models['criticpi2'].policy.net_arch}")
-    print(f"AMX: {amx_available()}, bfloat16 hidden GEMMs (batches >= 64 samples) in the default: {bf16}")
+    print(f"AMX: {amx_available()}, bfloat16 hidden GEMMs (batches >= 128 samples) in the default: {bf16}")
     print("| variant | median ms/step | p90 ms/step | mean ms/step | steps timed | MACs/step |\n|---|---|---|---|---|---|")
     for name, r in rows.items():
         mac = f"{r['macs_per_step'] / 1e6:.1f}M" if "macs_per_step" in r else ""
