@@ -1,8 +1,16 @@
+import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_criticpi2.planning_networks import FEATURE_MAJOR_MIN_SAMPLES, PlanningNetworks
+from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2.planning_networks import (
+    BF16_MIN_SAMPLES,
+    FEATURE_MAJOR_MIN_SAMPLES,
+    PlanningNetworks,
+    amx_available,
+    bf16_supported,
+)
 from sb3_criticpi2.policies import CriticPI2Policy
 
 
@@ -117,3 +125,69 @@ def test_net_arch_by_network():
         CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=dict(critics=[8]))
     with pytest.raises(ValueError, match="net_arch of the actor"):
         CriticPI2Policy(obs_space, act_space, lambda _: 1e-3, net_arch=dict(actor=[]))
+
+
+def _fitted_policy(net_arch, **kwargs) -> CriticPI2Policy:
+    policy = CriticPI2Policy(spaces.Box(-10, 10, (5,)), spaces.Box(-2, 2, (1,)), lambda _: 1e-3, net_arch=net_arch, **kwargs)
+    gen = th.Generator().manual_seed(0)
+    policy.obs_normalizer.update(th.randn(500, 5, generator=gen) * 3 + 1)
+    policy.dynamics.delta_normalizer.update(th.randn(500, 5, generator=gen) * 0.1 + 0.02)
+    return policy
+
+
+@pytest.mark.skipif(not bf16_supported(), reason="bfloat16 GEMM inputs need torch >= 2.9")
+def test_bf16_hidden_gemms_stay_close_to_float32_and_leave_small_batches_alone():
+    policy = _fitted_policy([64, 64, 64])  # two hidden-to-hidden layers
+    gen = th.Generator().manual_seed(1)
+    obs = th.randn(BF16_MIN_SAMPLES, 5, generator=gen) * 3
+    action = th.rand(BF16_MIN_SAMPLES, 1, generator=gen) * 2 - 1
+    precision = th.backends.mkldnn.matmul.fp32_precision
+    with th.inference_mode():
+        exact = PlanningNetworks(policy.dynamics, policy.actor, policy.critic)
+        rounded = PlanningNetworks(policy.dynamics, policy.actor, policy.critic, bf16=True)
+        outputs = {
+            "delta": (exact.dynamics(obs, action) - obs, rounded.dynamics(obs, action) - obs),
+            "actor": (exact.actor(obs), rounded.actor(obs)),
+            "value": (exact.value(obs), rounded.value(obs)),
+        }
+        for name, (want, got) in outputs.items():
+            error = ((got - want).abs().max() / want.abs().max()).item()
+            assert error < 1e-2, (name, error)  # bfloat16 inputs: ~2e-3 of the output's scale
+            if amx_available():  # where oneDNN honours the flag, the rounding shows
+                assert not th.equal(got, want), name
+        # One sample fewer stays float32: bitwise the networks without the option (one env's planning).
+        small, small_action = obs[:-1], action[:-1]
+        assert th.equal(rounded.dynamics(small, small_action), exact.dynamics(small, small_action))
+        assert th.equal(rounded.actor(small), exact.actor(small))
+        assert th.equal(rounded.value(small), exact.value(small))
+    # The process-wide oneDNN flag is set only around each product.
+    assert th.backends.mkldnn.matmul.fp32_precision == precision
+
+
+@pytest.mark.skipif(not bf16_supported(), reason="bfloat16 GEMM inputs need torch >= 2.9")
+def test_bf16_flag_is_restored_when_a_product_fails():
+    policy = _fitted_policy([64, 64])
+    nets = PlanningNetworks(policy.dynamics, policy.actor, policy.critic, bf16=True)
+    precision = th.backends.mkldnn.matmul.fp32_precision
+    layer = nets._actor[1]
+    with pytest.raises(RuntimeError):
+        layer.rows_bf16(th.ones(3, BF16_MIN_SAMPLES), out=th.empty(64, BF16_MIN_SAMPLES))  # 3 rows, not 65
+    assert th.backends.mkldnn.matmul.fp32_precision == precision
+
+
+def test_bf16_planning_option(tmp_path):
+    # None (the default) follows the CPU; the choice survives save/load; one env plans bitwise alike.
+    auto = CriticPI2("MlpPolicy", "InvertedPendulum-v5", seed=0, policy_kwargs=dict(net_arch=[32, 32]))
+    assert auto.policy.bf16_planning is None
+    assert auto.policy.planning_networks().bf16 == amx_available()
+    exact = CriticPI2("MlpPolicy", "InvertedPendulum-v5", seed=0, policy_kwargs=dict(net_arch=[32, 32], bf16_planning=False))
+    assert not exact.policy.planning_networks().bf16
+    exact.save(tmp_path / "exact")
+    assert CriticPI2.load(tmp_path / "exact").policy.bf16_planning is False
+    obs = np.stack([auto.observation_space.sample() for _ in range(3)])
+    exact.policy.load_state_dict(auto.policy.state_dict())
+    for one in obs:
+        np.testing.assert_array_equal(auto.predict(one, deterministic=True)[0], exact.predict(one, deterministic=True)[0])
+    for bad in ("yes", 1.0):
+        with pytest.raises(ValueError, match="bf16_planning"):
+            CriticPI2Policy(spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (1,)), lambda _: 1e-3, bf16_planning=bad)
