@@ -61,8 +61,9 @@ def compare_actions(model: CriticPI2, env_id: str, n_envs: int, n_steps: int, se
         with th.inference_mode():
             nets = policy.planning_networks()
             candidates = th.stack([exact, rounded, other], dim=1).unsqueeze(2)  # (n_envs, 3, 1, act_dim)
+            horizon = policy.planner_config.horizon
             score = imagine_returns(
-                x, candidates, nets.actor, nets.dynamics, policy.outcome, nets.value, policy.planner_config.horizon, policy.gamma
+                x, candidates, nets.actor, nets.dynamics, policy.outcome, nets.value, horizon, policy.gamma
             )  # (n_envs, 3), float32 model
         diff_bf16.append((exact - rounded).abs().amax(dim=1).numpy())
         diff_fresh.append((exact - other).abs().amax(dim=1).numpy())
