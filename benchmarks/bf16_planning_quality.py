@@ -33,8 +33,7 @@ from sb3_criticpi2.planner import imagine_returns
 
 
 def set_precision(model: CriticPI2, bf16: bool) -> None:
-    model.policy.bf16_planning = bf16
-    model.policy._planning_cache = None  # rebuilt with the new setting at the next plan
+    model.policy.bf16_planning = bf16  # the planning networks are rebuilt for it at the next plan
 
 
 def compare_actions(model: CriticPI2, env_id: str, n_envs: int, n_steps: int, seed: int) -> dict:

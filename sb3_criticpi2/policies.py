@@ -306,8 +306,8 @@ class CriticPI2Policy(BasePolicy):
     :param bf16_planning: round the inputs of the planning networks' hidden-to-hidden GEMMs to
         bfloat16 (float32 accumulation and results) in batches of at least 128 samples, i.e. when 4 or
         more envs are planned in one call; smaller batches (one env), the first and output layers and
-        training stay float32. None: where the CPU has AMX tiles (2.3x faster GEMMs at 256 samples),
-        else False. True needs torch >= 2.9
+        training stay float32. None: where the CPU has AMX tiles (a 256-wide layer on 256 samples runs
+        2.8x faster), else False. True needs torch >= 2.9
     :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer arguments besides the learning rate
@@ -351,11 +351,7 @@ class CriticPI2Policy(BasePolicy):
         self.termination_fn = termination_fn
         self.outcome_fn = outcome_fn
         self.plan_in_predict = plan_in_predict
-        if not (bf16_planning is None or isinstance(bf16_planning, (bool, np.bool_))):
-            raise ValueError(f"bf16_planning must be True, False or None (where the CPU has AMX), got {bf16_planning!r}")
-        if bf16_planning and not bf16_supported():
-            raise ValueError(f"bf16_planning=True needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
-        self.bf16_planning = bf16_planning
+        self.bf16_planning = bf16_planning  # checked by the setter
         self.generator = th.Generator()
         self._eval_generator = th.Generator()
         self.planner_seed = planner_seed
@@ -399,6 +395,19 @@ class CriticPI2Policy(BasePolicy):
         self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **kwargs)
         # Fused kernels update the weights without bumping their version counters: count the steps.
         self.optimizer.register_step_post_hook(self._count_optimizer_step)
+
+    @property
+    def bf16_planning(self) -> bool | None:
+        """bfloat16 inputs for the planner's wide GEMMs (see the constructor); assigning takes effect at the next plan."""
+        return self._bf16_planning
+
+    @bf16_planning.setter
+    def bf16_planning(self, value: bool | None) -> None:
+        if not (value is None or isinstance(value, (bool, np.bool_))):
+            raise ValueError(f"bf16_planning must be True, False or None (where the CPU has AMX), got {value!r}")
+        if value and not bf16_supported():
+            raise ValueError(f"bf16_planning=True needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
+        self._bf16_planning = None if value is None else bool(value)
 
     def _count_optimizer_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
         self._optimizer_steps += 1
@@ -472,7 +481,8 @@ class CriticPI2Policy(BasePolicy):
         if self._planning_tensors is None:
             modules = (self.dynamics, self.actor, self.critic)
             self._planning_tensors = [t for m in modules for t in (*m.parameters(), *m.buffers())]
-        versions = (self._optimizer_steps, *((t.data_ptr(), t._version) for t in self._planning_tensors))
+        # The setting too: assigning ``policy.bf16_planning`` takes effect at the next call.
+        versions = (self.bf16_planning, self._optimizer_steps, *((t.data_ptr(), t._version) for t in self._planning_tensors))
         if self._planning_cache is None or self._planning_cache[0] != versions:
             bf16 = amx_available() if self.bf16_planning is None else self.bf16_planning
             self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic, bf16=bf16))

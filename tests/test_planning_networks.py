@@ -188,6 +188,12 @@ def test_bf16_planning_option(tmp_path):
     exact.policy.load_state_dict(auto.policy.state_dict())
     for one in obs:
         np.testing.assert_array_equal(auto.predict(one, deterministic=True)[0], exact.predict(one, deterministic=True)[0])
+    # Assigning the attribute takes effect at the next plan (the networks are rebuilt for it).
+    auto.policy.bf16_planning = not amx_available()
+    assert auto.policy.planning_networks().bf16 == (not amx_available())
     for bad in ("yes", 1.0):
         with pytest.raises(ValueError, match="bf16_planning"):
             CriticPI2Policy(spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (1,)), lambda _: 1e-3, bf16_planning=bad)
+        with pytest.raises(ValueError, match="bf16_planning"):
+            auto.policy.bf16_planning = bad
+    assert auto.policy.bf16_planning == (not amx_available())  # a refused value changes nothing
