@@ -7,9 +7,10 @@ with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and i
 rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in
 one batched call (ms per env step), and with 16 envs again with float32 planning networks
 (``bf16_planning=False``; the default rounds the inputs of the hidden GEMMs of batches of 128
-samples or more to bfloat16 where the CPU has AMX). Networks are untrained: the cost of a step does
-not depend on the weights. The table also gives each planner's multiply-accumulates per env step
-(the FLOP floor).
+samples or more to bfloat16 where the CPU has AMX). Networks are untrained. Critic PI2's five trained
+IDP models of docs/results.md planned within 5 % of them, but weights that drive SiLU into denormal
+floats cost more (MPC's trained model: 111-117 ms against ~42). The table also gives each planner's
+multiply-accumulates per env step (the FLOP floor).
 
 Example::
 
