@@ -43,6 +43,15 @@ def bf16_supported() -> bool:
     return hasattr(getattr(th.backends.mkldnn, "matmul", None), "fp32_precision")
 
 
+def check_bf16_supported(what: str = "bfloat16 planning") -> None:
+    """
+    :param what: what asked for it, for the message
+    :raise ValueError: where torch cannot round float32 GEMM inputs to bfloat16
+    """
+    if not bf16_supported():
+        raise ValueError(f"{what} needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
+
+
 def amx_available() -> bool:
     """:return: whether this CPU has AMX tiles (where bfloat16 GEMMs pay) and torch can use them for float32."""
     probe = getattr(th.cpu, "_is_amx_tile_supported", None)
@@ -183,8 +192,8 @@ class PlanningNetworks:
     """
 
     def __init__(self, dynamics: nn.Module, actor: nn.Module, critic: nn.Module, bf16: bool = False):
-        if bf16 and not bf16_supported():
-            raise ValueError(f"bfloat16 planning needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
+        if bf16:
+            check_bf16_supported()
         self.bf16 = bf16
         obs_mean, obs_std = dynamics.obs_normalizer.mean, dynamics.obs_normalizer.std
 

@@ -11,7 +11,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
-from sb3_criticpi2.planning_networks import PlanningNetworks, amx_available, bf16_supported
+from sb3_criticpi2.planning_networks import PlanningNetworks, amx_available, check_bf16_supported
 from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
 
 
@@ -405,8 +405,8 @@ class CriticPI2Policy(BasePolicy):
     def bf16_planning(self, value: bool | None) -> None:
         if not (value is None or isinstance(value, (bool, np.bool_))):
             raise ValueError(f"bf16_planning must be True, False or None (where the CPU has AMX), got {value!r}")
-        if value and not bf16_supported():
-            raise ValueError(f"bf16_planning=True needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
+        if value:
+            check_bf16_supported("bf16_planning=True")  # before any planning
         self._bf16_planning = None if value is None else bool(value)
 
     def _count_optimizer_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
