@@ -32,10 +32,6 @@ from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.planner import imagine_returns
 
 
-def set_precision(model: CriticPI2, bf16: bool) -> None:
-    model.policy.bf16_planning = bf16  # the planning networks are rebuilt for it at the next plan
-
-
 def compare_actions(model: CriticPI2, env_id: str, n_envs: int, n_steps: int, seed: int) -> dict:
     """:return: action differences and regrets of bfloat16 and of a fresh float32 draw against float32."""
     policy = model.policy
@@ -46,13 +42,13 @@ def compare_actions(model: CriticPI2, env_id: str, n_envs: int, n_steps: int, se
     for _ in range(n_steps):
         x = th.as_tensor(obs, dtype=th.float32)  # (n_envs, obs_dim)
         state = policy.generator.get_state()
-        set_precision(model, False)
+        policy.bf16_planning = False  # the planning networks are rebuilt at the next plan
         exact = policy.plan(x).action  # (n_envs, act_dim), advances the generator
         after = policy.generator.get_state()
         policy.generator.set_state(state)
-        set_precision(model, True)
+        policy.bf16_planning = True
         rounded = policy.plan(x).action
-        set_precision(model, False)
+        policy.bf16_planning = False
         policy.generator.set_state(fresh.get_state())
         other = policy.plan(x).action
         fresh.set_state(policy.generator.get_state())
@@ -84,7 +80,7 @@ def evaluations(model: CriticPI2, env_id: str, n_envs: int, episodes: int, draws
     """:return: mean returns per draw (planner seed k, eval-env seed 10,000 + k), per precision."""
     out = {}
     for bf16 in (False, True):
-        set_precision(model, bf16)
+        model.policy.bf16_planning = bf16
         returns = []
         for k in range(draws):
             model.policy.planner_seed = k  # the noise that deterministic=True restarts from
