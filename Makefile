@@ -1,6 +1,8 @@
 PYTHON ?= python
+# Extra quickstart flags for train-ip, e.g. make train-ip QUICKSTART_ARGS="--verbose 1"
+QUICKSTART_ARGS ?=
 
-.PHONY: install test lint format train-ip
+.PHONY: install test lint format train-ip wheel-test constraints
 
 install:
 	$(PYTHON) -m pip install -e ".[tests]"
@@ -15,4 +17,12 @@ format:
 	ruff format sb3_criticpi2 tests benchmarks
 
 train-ip: install
-	$(PYTHON) -m sb3_criticpi2.quickstart --env InvertedPendulum-v5 --n-timesteps 5000 --output runs/quickstart
+	$(PYTHON) -m sb3_criticpi2.quickstart --env InvertedPendulum-v5 --n-timesteps 5000 --output runs/quickstart $(QUICKSTART_ARGS)
+
+# Build the wheel, install it in a fresh venv and run quickstart and train from an empty folder.
+wheel-test:
+	PYTHON=$(PYTHON) bash .ci/wheel-test
+
+# The versions of the environment the suite passed in (run after make test).
+constraints:
+	$(PYTHON) -m pip freeze --exclude-editable | grep -v '^sb3-criticpi2' > constraints.txt

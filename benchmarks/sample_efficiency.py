@@ -7,7 +7,7 @@ Example::
         --output benchmarks/results/sample_efficiency_ip.json
 
 Each run is a separate process with ``torch.set_num_threads(1)``. Hyperparameters come from
-``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``; schedules
+the package's ``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``; schedules
 are written as in rl-zoo3 (``learning_rate: lin_0.001``, ``exploration_noise: lin_0.5``). Every run
 is one ``learn(n_timesteps)`` call, as a user runs it (so schedules see the whole run); the model is
 evaluated after the update that follows each evaluation step, and a ``--max-steps`` cut stops the
@@ -30,31 +30,24 @@ SCHEDULES = {
     "InvertedPendulum-v5": [250, 500, 750, 1000, 1250, 1500, 1750, 2000, 3000, 5000, 10_000],
     "InvertedDoublePendulum-v5": [500, 1000, 1500, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 10_000, 15_000, 20_000],
 }
-HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml"
 
 
 def load_hyperparams(env_id: str, overrides: dict) -> tuple[dict, int]:
     """
-    The env's entry of ``hyperparams/criticpi2.yml`` (read and checked as the zoo CLI does), with overrides.
+    The env's entry of the package's ``hyperparams/criticpi2.yml`` (read and checked as the zoo CLI does),
+    with overrides.
 
     :param env_id: gymnasium env id
     :param overrides: constructor arguments that replace the file's
-    :return: keyword arguments for :class:`CriticPI2` (the zoo-only keys removed, schedules built
-        as rl-zoo3 builds them, ``exploration_noise`` too) and the entry's ``n_timesteps``
+    :return: keyword arguments for :class:`CriticPI2` (see :func:`sb3_criticpi2.zoo.model_arguments`)
+        and the entry's ``n_timesteps``
     """
-    from sb3_criticpi2 import CriticPI2
-    from sb3_criticpi2.zoo import check_hyperparams, hyperparams_entry, preprocess_schedules
-    from sb3_criticpi2.zoo import load_hyperparams as read_zoo_file
+    from sb3_criticpi2.zoo import model_arguments
 
-    key, entry = hyperparams_entry(read_zoo_file(str(HYPERPARAMS)), env_id, str(HYPERPARAMS))
-    params = {**entry, **overrides}
-    check_hyperparams("criticpi2", CriticPI2, params, f"{HYPERPARAMS} [{key}] with --params")
-    n_timesteps = int(params.pop("n_timesteps"))
-    for key in ("policy", "n_envs"):
-        params.pop(key, None)
-    if "train_freq" in params and isinstance(params["train_freq"], list):
-        params["train_freq"] = tuple(params["train_freq"])
-    return preprocess_schedules(params), n_timesteps
+    params, n_timesteps, source = model_arguments("criticpi2", env_id, overrides=overrides)
+    if n_timesteps is None:
+        raise SystemExit(f"{source}: no n_timesteps")
+    return params, n_timesteps
 
 
 def parse_overrides(items: list[str]) -> dict:

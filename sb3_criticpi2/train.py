@@ -1,9 +1,10 @@
 """
 Train any of our algorithms (or rl-zoo3's own) with rl-zoo3's ``train``: every zoo flag works unchanged.
 
-Two defaults differ from the zoo's: ``-conf`` is ``hyperparams/<algo>.yml`` (of the working directory,
-else of this project) when not given, and ``--num-threads`` is 1 (small MLPs on a few shared cores
-are many times faster on one torch thread; pass ``--num-threads -1`` for torch's default).
+Two defaults differ from the zoo's: ``-conf`` is the package's ``hyperparams/<algo>.yml``
+(:data:`sb3_criticpi2.zoo.HYPERPARAMS_DIR`, the same from any working directory) when not given, and
+``--num-threads`` is 1 (small MLPs on a few shared cores are many times faster on one torch thread;
+pass ``--num-threads -1`` for torch's default).
 The hyperparameter file is checked first: an unknown algorithm, env id, yaml error or misspelt key
 fails with a message naming it, before any env or model is built.
 

@@ -53,7 +53,9 @@ ZOO_KEYS = frozenset(
     }
 )
 
-HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
+# The hyperparameter files ship inside the package (as rl-zoo3 ships its own); the checkout's top-level
+# ``hyperparams`` is a link to this folder.
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 
 # Our constructor arguments that take a schedule, written in a zoo file as rl-zoo3 writes them for
 # ``learning_rate`` (``lin_0.5``: 0.5 falling linearly to 0 over the run).
@@ -186,13 +188,11 @@ def register() -> None:
 def default_config(algo: str) -> str | None:
     """
     :param algo: algorithm name
-    :return: ``hyperparams/<algo>.yml`` of the working directory, else of this project's checkout; None if neither
+    :return: the package's ``hyperparams/<algo>.yml`` (:data:`HYPERPARAMS_DIR`); None if it ships none
+        (rl-zoo3's own algorithms other than ``ddpg`` and ``sac``: the zoo's file serves them)
     """
-    for folder in (Path.cwd() / "hyperparams", HYPERPARAMS_DIR):
-        path = folder / f"{algo}.yml"
-        if path.is_file():
-            return str(path)
-    return None
+    path = HYPERPARAMS_DIR / f"{algo}.yml"
+    return str(path) if path.is_file() else None
 
 
 def constructor_arguments(algo_class: type[BaseAlgorithm]) -> set[str]:
@@ -299,3 +299,33 @@ def check_config(
         check_hyperparams(algo, ALGOS[algo], {**entry, **overrides}, "-params")
     if "n_timesteps" not in entry and not n_timesteps_given:
         raise ValueError(f"{config} [{key}]: missing key 'n_timesteps' (the run's env steps), and no -n given")
+
+
+def model_arguments(
+    algo: str, env_id: str, config: str | None = None, overrides: dict[str, Any] | None = None
+) -> tuple[dict[str, Any], int | None, str]:
+    """
+    The constructor arguments a zoo run of ``algo`` on ``env_id`` would build its model with, for code
+    that builds the model itself (the quickstart, the benchmark scripts).
+
+    :param algo: one of :data:`ALGORITHMS`
+    :param env_id: gymnasium env id
+    :param config: the yaml file (default: the package's, :func:`default_config`)
+    :param overrides: constructor arguments that replace the entry's
+    :return: keyword arguments for the algorithm's class (rl-zoo3's keys removed, ``lin_`` schedules
+        built as rl-zoo3 builds them), the entry's ``n_timesteps`` (None if it has none) and the
+        entry's name (``file [key]``)
+    """
+    path = config or default_config(algo)
+    if path is None:
+        raise FileNotFoundError(f"No hyperparameter file for algorithm {algo!r} in {HYPERPARAMS_DIR}")
+    key, entry = hyperparams_entry(load_hyperparams(path), env_id, path)
+    source = f"{path} [{key}]"
+    params = {**entry, **(overrides or {})}
+    check_hyperparams(algo, ALGORITHMS[algo], params, source + (" with overrides" if overrides else ""))
+    n_timesteps = params.pop("n_timesteps", None)
+    for zoo_key in ("policy", "n_envs"):
+        params.pop(zoo_key, None)
+    if isinstance(params.get("train_freq"), list):
+        params["train_freq"] = tuple(params["train_freq"])
+    return preprocess_schedules(params), None if n_timesteps is None else int(float(n_timesteps)), source

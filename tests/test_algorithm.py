@@ -158,16 +158,12 @@ def test_learns_inverted_pendulum():
     episodes, as ``benchmarks/sample_efficiency.py`` does), the return reaches 500 within 2,000
     env steps; a broken planner, critic or model stays far below.
     """
-    from pathlib import Path
-
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from sb3_criticpi2.zoo import hyperparams_entry, load_hyperparams, preprocess_schedules
+    from sb3_criticpi2.zoo import model_arguments
 
     th.set_num_threads(1)
-    path = str(Path(__file__).resolve().parent.parent / "hyperparams" / "criticpi2.yml")
-    _, entry = hyperparams_entry(load_hyperparams(path), "InvertedPendulum-v5", path)
-    params = preprocess_schedules({k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")})
+    params, n_timesteps, _ = model_arguments("criticpi2", "InvertedPendulum-v5")
     model = CriticPI2("MlpPolicy", gym.make("InvertedPendulum-v5"), seed=0, **params)
     eval_env = make_vec_env("InvertedPendulum-v5", n_envs=5, seed=100)
     returns = []
@@ -183,7 +179,7 @@ def test_learns_inverted_pendulum():
             return max(returns, default=0.0) < 500 and self.num_timesteps <= 2000
 
     # The entry's whole run, as a user runs it, so the exploration-noise schedule is the benchmark's.
-    model.learn(entry["n_timesteps"], callback=EvaluateUntil500())
+    model.learn(n_timesteps, callback=EvaluateUntil500())
     assert len(returns) <= 8 and max(returns) >= 500, returns
 
 

@@ -9,11 +9,10 @@ import pytest
 import yaml
 
 from sb3_criticpi2 import benchmark, enjoy, report, train
-from sb3_criticpi2.zoo import ALGORITHMS
+from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR
 
 ENV = "InvertedPendulum-v5"
 ALGOS = [*sorted(ALGORITHMS), "ddpg", "sac"]
-HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams"
 # A few hundred steps with updates and two evaluations; the horizon-50 planners get a shorter horizon
 # so the test stays quick (their yaml settings are checked in test_hyperparams).
 SHORT = ["-n", "300", "--eval-freq", "150", "--eval-episodes", "2", "--n-eval-envs", "2", "--seed", "0"]
@@ -149,12 +148,35 @@ def test_optimize_samples_our_hyperparameters(tmp_path):
 
 
 def test_quickstart_trains_with_the_yaml_entry(tmp_path, monkeypatch, capsys):
-    # The README's main job (make train-ip), shortened: the entry's schedule strings must be turned into schedules.
+    # The README's main job (make train-ip), shortened, from another working directory: the package's
+    # yaml entry is used, and its schedule strings are turned into schedules.
     from sb3_criticpi2 import CriticPI2, quickstart
 
-    out = tmp_path / "quickstart"
-    monkeypatch.setattr("sys.argv", ["quickstart", "--n-timesteps", "300", "--eval-episodes", "1", "--output", str(out)])
-    quickstart.main()
-    assert "evaluation return" in capsys.readouterr().out
-    assert CriticPI2.load(out / "criticpi2.zip").exploration_noise_schedule(1.0) == pytest.approx(0.5)
-    assert list((out / "tb").iterdir())
+    monkeypatch.chdir(tmp_path)
+    quickstart.main(["--n-timesteps", "300", "--eval-episodes", "1", "--output", "quickstart"])
+    out = capsys.readouterr().out
+    assert f"hyperparameters: {HYPERPARAMS_DIR / 'criticpi2.yml'} [{ENV}]" in out and "evaluation return" in out
+    assert CriticPI2.load(tmp_path / "quickstart" / "criticpi2.zip").exploration_noise_schedule(1.0) == pytest.approx(0.5)
+    assert list((tmp_path / "quickstart" / "tb").iterdir())
+
+
+def test_quickstart_without_an_entry_is_an_error(tmp_path):
+    from sb3_criticpi2 import quickstart
+
+    config = tmp_path / "only_idp.yml"
+    config.write_text("InvertedDoublePendulum-v5:\n  policy: MlpPolicy\n  n_timesteps: 100\n")
+    with pytest.raises(SystemExit, match=r"no entry for env 'InvertedPendulum-v5' \(nor 'default'\)"):
+        quickstart.main(["-conf", str(config), "--output", str(tmp_path / "out")])
+    with pytest.raises(SystemExit, match="not found"):
+        quickstart.main(["-conf", str(tmp_path / "missing.yml"), "--output", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists(), "nothing may be written before the configuration is checked"
+
+
+def test_train_finds_the_shipped_yaml_from_any_folder(tmp_path, monkeypatch):
+    from sb3_criticpi2.zoo import register
+
+    register()
+    monkeypatch.chdir(tmp_path)
+    argv = train.prepare_arguments(["--algo", "criticpi2", "--env", ENV])
+    assert argv[argv.index("-conf") + 1] == str(HYPERPARAMS_DIR / "criticpi2.yml")
+    assert HYPERPARAMS_DIR.parent == Path(train.__file__).parent  # inside the package, shipped in the wheel

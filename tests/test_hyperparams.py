@@ -1,15 +1,13 @@
 import inspect
-from pathlib import Path
 
 import pytest
 import yaml
 
 from sb3_criticpi2 import CriticPI2
-from sb3_criticpi2.zoo import ALGORITHMS, check_config, register
+from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR, check_config, register
 
-HYPERPARAMS = Path(__file__).resolve().parent.parent / "hyperparams"
 ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5")
-FILES = sorted(HYPERPARAMS.glob("*.yml"))
+FILES = sorted(HYPERPARAMS_DIR.glob("*.yml"))
 ABLATED = {"criticpi2_nocritic": "use_critic", "criticpi2_nogreedy": "greedy", "criticpi2_noactor": "train_actor"}
 
 
@@ -25,7 +23,7 @@ def test_every_file_parses_and_every_key_is_valid(path):
 
 
 def test_criticpi2_yaml_defaults_equal_the_class_defaults():
-    config = yaml.safe_load((HYPERPARAMS / "criticpi2.yml").read_text())
+    config = yaml.safe_load((HYPERPARAMS_DIR / "criticpi2.yml").read_text())
     signature = inspect.signature(CriticPI2.__init__).parameters
     for key, value in config["default"].items():
         if key not in ("policy", "n_timesteps"):
@@ -36,7 +34,7 @@ def effective_arguments(algo: str, env_id: str) -> dict:
     """Constructor arguments a zoo run of ``algo`` on ``env_id`` ends up with."""
     signature = inspect.signature(ALGORITHMS[algo].__init__).parameters
     arguments = {k: p.default for k, p in signature.items() if p.default is not inspect.Parameter.empty}
-    entry = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text())[env_id]
+    entry = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())[env_id]
     arguments.update({k: v for k, v in entry.items() if k != "n_timesteps"})
     return arguments
 
@@ -75,7 +73,7 @@ def test_each_criticpi2_entry_builds_a_model(env_id):
     # The yaml as the zoo and the benchmarks read it: every value (schedules included) is accepted.
     from sb3_criticpi2.zoo import preprocess_schedules
 
-    entry = yaml.safe_load((HYPERPARAMS / "criticpi2.yml").read_text())[env_id]
+    entry = yaml.safe_load((HYPERPARAMS_DIR / "criticpi2.yml").read_text())[env_id]
     params = preprocess_schedules({k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")})
     model = CriticPI2("MlpPolicy", env_id, **params)
     expected = {"InvertedPendulum-v5": (0.5, 0.5), "InvertedDoublePendulum-v5": (0.1, 0.5)}[env_id]
