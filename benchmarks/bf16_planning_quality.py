@@ -20,7 +20,6 @@ Example::
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +29,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.planner import imagine_returns
+from sb3_criticpi2.provenance import write_results
 
 
 def compare_actions(model: CriticPI2, env_id: str, n_envs: int, n_steps: int, seed: int) -> dict:
@@ -124,9 +124,7 @@ def main() -> None:
         e = row["evaluations"]
         print(f"  returns float32 {[round(r) for r in e['float32']]}, bf16 {[round(r) for r in e['bf16']]}", flush=True)
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.output, "w") as f:
-            json.dump(dict(env=args.env, n_envs=args.n_envs, steps=args.steps, results=results), f, indent=1)
+        write_results(args.output, dict(env=args.env, n_envs=args.n_envs, steps=args.steps, results=results))
 
 
 if __name__ == "__main__":

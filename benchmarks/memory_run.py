@@ -12,10 +12,8 @@ Example::
 """
 
 import argparse
-import json
 import resource
 import time
-from pathlib import Path
 
 import numpy as np
 import torch as th
@@ -23,6 +21,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2.provenance import write_results
 
 
 def rss_mib() -> float:
@@ -73,9 +72,8 @@ def main() -> None:
     growth = after_full[-1] - after_full[0] if len(after_full) > 1 else float("nan")
     print(f"peak RSS {rows[-1]['peak_rss_mib']} MiB; RSS growth after the buffer filled: {growth:+.1f} MiB")
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         summary = {"args": vars(args), "rows": rows, "growth_after_full_mib": growth, "final_return": final_return}
-        Path(args.output).write_text(json.dumps(summary, indent=1))
+        write_results(args.output, summary)
 
 
 if __name__ == "__main__":

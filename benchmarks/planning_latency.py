@@ -18,9 +18,7 @@ Example::
 """
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -31,6 +29,7 @@ from torch import nn
 from sb3_criticpi2 import MPC, PI2, CriticPI2
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.planning_networks import amx_available
+from sb3_criticpi2.provenance import write_results
 
 PAPER_RATIOS = {"pi2_h50": 78.0, "mpc_h50_k1000": 88.0}  # paper Table 3: PI2 1.09 s, MPC 1.22 s vs 0.0139 s
 
@@ -129,9 +128,7 @@ def main() -> None:
     for name, paper in PAPER_RATIOS.items():
         print(f"ratio {name} / Critic PI2: {rows[name]['median_ms'] / ref:.1f}x (paper {paper:.0f}x)")
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.output, "w") as f:
-            json.dump({"env": env_id, "threads": args.threads, "planner": cfg, "bf16": bf16, "rows": rows}, f, indent=1)
+        write_results(args.output, {"env": env_id, "threads": args.threads, "planner": cfg, "bf16": bf16, "rows": rows})
 
 
 if __name__ == "__main__":

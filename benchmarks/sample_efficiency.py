@@ -16,13 +16,13 @@ run there.
 
 import argparse
 import ast
-import json
 import multiprocessing as mp
 import os
 import time
-from pathlib import Path
 
 import numpy as np
+
+from sb3_criticpi2.provenance import write_results
 
 THRESHOLDS = {"InvertedPendulum-v5": 1000.0, "InvertedDoublePendulum-v5": 9300.0}
 # Evaluation points: dense where the bars are, sparse later (an evaluation of 5 full episodes plans 5,000 steps).
@@ -159,9 +159,7 @@ def main() -> None:
             f"{sum(h is not None for h in hits)}/{len(hits)} seeds at {hits}"
         )
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.output, "w") as f:
-            json.dump({"overrides": overrides, "results": results}, f, indent=1)
+        write_results(args.output, {"overrides": overrides, "results": results})
 
 
 if __name__ == "__main__":

@@ -17,9 +17,7 @@ Profile one of them with py-spy (``--only`` runs a single algorithm)::
 """
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -28,6 +26,7 @@ from sample_efficiency import load_hyperparams, parse_overrides  # same folder: 
 from stable_baselines3 import SAC
 
 from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2.provenance import write_results
 
 
 def make_models(env_id: str, seed: int, only: str | None, overrides: dict) -> dict:
@@ -80,9 +79,7 @@ def main() -> None:
     if len(rows) == 2:
         print(f"Critic PI2 / SAC throughput: {rows['criticpi2']['steps_per_s'] / rows['sac']['steps_per_s']:.2f}")
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.output, "w") as f:
-            json.dump({"env": args.env, "threads": args.threads, "overrides": overrides, "rows": rows}, f, indent=1)
+        write_results(args.output, {"env": args.env, "threads": args.threads, "overrides": overrides, "rows": rows})
 
 
 if __name__ == "__main__":

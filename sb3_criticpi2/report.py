@@ -18,7 +18,6 @@ Example::
 """
 
 import argparse
-import json
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_criticpi2.benchmark import Run, RunRecord, finished_runs
+from sb3_criticpi2.provenance import write_results
 
 THRESHOLDS = {
     "InvertedPendulum-v4": 1000.0,
@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> None:
             (out / "planning_cost.md").write_text(cost_table(rows, args.timing_env))
             written.append(out / "planning_cost.md")
             summary["planning_cost"] = {"env": args.timing_env, "rows": rows}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    write_results(out / "summary.json", summary)
     written.append(out / "summary.json")
     for path in written:
         print(f"wrote {path}")
