@@ -2,7 +2,7 @@ PYTHON ?= python
 # Extra quickstart flags for train-ip, e.g. make train-ip QUICKSTART_ARGS="--verbose 1"
 QUICKSTART_ARGS ?=
 
-.PHONY: install test lint format train-ip wheel-test constraints
+.PHONY: install test lint format train-ip wheel-test constraints docs
 
 install:
 	$(PYTHON) -m pip install -e ".[tests]"
@@ -26,3 +26,8 @@ wheel-test:
 # The versions of the environment the suite passed in (run after make test).
 constraints:
 	$(PYTHON) -m pip freeze --exclude-editable | grep -v '^sb3-criticpi2' > constraints.txt
+
+# The documentation site (Sphinx, warnings as errors) in docs/_build/html.
+docs:
+	$(PYTHON) -m pip install -e ".[docs]"
+	$(PYTHON) -m sphinx -W --keep-going -b html docs docs/_build/html

@@ -88,6 +88,17 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
         done: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
+        """
+        Store one transition per env (SB3's :meth:`ReplayBuffer.add`) with the planner's expert action and
+        behaviour log-probability given by :meth:`set_pending` (the executed action and 0 without).
+
+        :param obs: (n_envs, obs_dim)
+        :param next_obs: (n_envs, obs_dim)
+        :param action: (n_envs, action_dim) executed actions
+        :param reward: (n_envs,)
+        :param done: (n_envs,)
+        :param infos: the envs' infos
+        """
         pos = self.pos
         if self._pending_expert is None or self._pending_log_prob is None:
             # Plain SB3 usage (no planner information): the executed action is its own expert action,

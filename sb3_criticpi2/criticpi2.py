@@ -489,6 +489,13 @@ class CriticPI2(OffPolicyAlgorithm):
             self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        """
+        Update the dynamics model (eq. 12), the reward and termination heads, the actor (imitation of
+        the planner's expert actions) and the critic (V-trace targets, eq. 15) on replay sequences.
+
+        :param gradient_steps: number of updates
+        :param batch_size: sequences per update
+        """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         self._update_normalizers()

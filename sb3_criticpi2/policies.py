@@ -58,9 +58,17 @@ class Normalizer(nn.Module):
         self.std.copy_(data.std(dim=0, unbiased=False).clamp_min(self.min_std) if data.shape[0] > 1 else self.std)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
+        """
+        :param x: (..., dim) in data units
+        :return: (..., dim) z-scores
+        """
         return (x - self.mean) / self.std
 
     def inverse(self, x: th.Tensor) -> th.Tensor:
+        """
+        :param x: (..., dim) z-scores
+        :return: (..., dim) in data units
+        """
         return x * self.std + self.mean
 
 
@@ -88,6 +96,10 @@ class Bounds(nn.Module):
         self.high.copy_(th.as_tensor(high, dtype=self.high.dtype).expand_as(self.high))
 
     def forward(self, x: th.Tensor) -> th.Tensor:
+        """
+        :param x: (..., dim)
+        :return: ``x`` clipped to ``[low, high]``
+        """
         return th.clamp(x, self.low, self.high)
 
 
@@ -528,6 +540,11 @@ class CriticPI2Policy(BasePolicy):
             super().set_training_mode(mode)
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        """
+        :param obs: (n_envs, obs_dim) observations
+        :param deterministic: restart the planner's noise from the seed (see :meth:`plan`)
+        :return: (n_envs, action_dim) actions in [-1, 1], planned (or the actor's, with ``plan_in_predict=False``)
+        """
         return self._predict(obs, deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:

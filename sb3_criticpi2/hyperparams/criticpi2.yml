@@ -1,5 +1,5 @@
 # Critic PI2 (rl-zoo3 format: env-id keys, n_timesteps, policy, constructor arguments).
-# The class defaults written out (InvertedDoublePendulum-v5 adds more updates); the README's figures used these.
+# The class defaults written out (InvertedDoublePendulum-v5 adds more updates); the published figures used these (docs/benchmarks.md).
 default: &default
   # Any other Box env (learned reward and termination for the planners) uses this entry.
   policy: "MlpPolicy"
@@ -18,7 +18,7 @@ default: &default
   init_std: 0.5
   std_decay: 0.5
   # K_m = 32, 16, 8 candidates in iterations 1-3 (the std halves each time): 0.56x the network
-  # FLOPs of 32, 32, 32. InvertedDoublePendulum-v5 learned as well (README, planning cost).
+  # FLOPs of 32, 32, 32. InvertedDoublePendulum-v5 learned as well (docs/experiments.md).
   sample_decay: 0.5
   actor_std: 0.1
   exploration_noise: 0.1
@@ -34,13 +34,13 @@ InvertedPendulum-v5:
   # accelerating into the rail): seeds 0-4 scored 1000 by 1,500 steps on 4 and 3 of 5 in two runs (0.1: 2 of 5).
   # Falling linearly to 0 over the run: with a constant 0.5 every training episode ends within ~40 steps,
   # so the late 1000-step evaluations drift into states the critic never saw and 13 of 45 evaluations
-  # at 3k-10k (seeds 0-14) fell below 990; decaying, 4 of 45 (README, sample efficiency).
+  # at 3k-10k (seeds 0-14) fell below 990; decaying, 4 of 45 (docs/experiments.md).
   exploration_noise: lin_0.5
   # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
   # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
   recent_window: 500
   # 32 candidates in every iteration: with 32, 16, 8 seeds 0-4 reached 1000 within 1,500 steps on 2 of
-  # 5 and held it at 10k on 3 (README, planning cost).
+  # 5 and held it at 10k on 3 (docs/experiments.md).
   sample_decay: 1.0
   # IDP's recipe: the window grows to 30 % of the data, 10-step critic targets. Seeds 0-14 reached
   # 1000 within 1,500 steps on 12 of 15 (without: 9 of 15); at 10k 9 of 10 at 1000 (without: 10).
@@ -53,13 +53,13 @@ InvertedDoublePendulum-v5:
   # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
   gradient_steps: 500
   # ... on batches of 128: training runs 1.24x SAC's speed per env step (256: 0.85x); take-off
-  # within 5,000 steps the same within the spread (128: 6 of 10 seeds on session 5's code, 256:
-  # 7 of 10). Session 7's code: seeds 0-14 reached >= 9,300 within 5,000 steps on 7 of 15, all 15
-  # >= 9,000 at 20k (README, sample efficiency and training throughput). A learning rate decaying
+  # within 5,000 steps the same within the spread (128: 6 of 10 seeds at commit fb25e60, 256:
+  # 7 of 10). At commit 00b6d4c: seeds 0-14 reached >= 9,300 within 5,000 steps on 7 of 15, all 15
+  # >= 9,000 at 20k (docs/benchmarks.md and docs/experiments.md). A learning rate decaying
   # to 0 (lin_0.001) gave 8 of 15 and 14 of 15: the constant rate stays.
   batch_size: 128
   # Half of every batch from the newest 1,500 steps: the critic values the current planner more
-  # than the mixture of all past policies (README design notes: 3 of 5 seeds >= 9,300 by 5k, 1M: 1).
+  # than the mixture of all past policies (docs/algorithm.md: 3 of 5 seeds >= 9,300 by 5k, 1M: 1).
   recent_window: 1500
   # ... growing to the newest 30 % of the data after 5,000 steps (6,000 at 20k), against the late
   # fall-backs of a fixed window (with 10-step targets: seeds 2 and 3 at 5,149 and 7,642 at 20k).
