@@ -8,10 +8,16 @@ exists and holds at least the requested number of env steps; finished runs are s
 interrupted benchmark resumes where it stopped. Two runs of the same algorithm and env never start
 at the same time (the zoo numbers run folders when a run starts).
 
+``--backend ray`` runs every cell as a Ray task instead, on a local cluster or on the one at
+``--address`` (:mod:`sb3_criticpi2.ray_runner`): the log folder must be shared by the nodes, and each
+run gets a folder of its own (``<env>_<N>_<uuid>``), so any cells may run at once.
+
 Example::
 
     python -m sb3_criticpi2.benchmark --algos criticpi2 pi2 mpc ddpg sac \\
         --envs InvertedPendulum-v5 InvertedDoublePendulum-v5 --seeds 0 1 2 3 4 --n-jobs 2 -f logs
+    python -m sb3_criticpi2.benchmark --backend ray --address auto --algos criticpi2 sac \\
+        --envs InvertedDoublePendulum-v5 --seeds 0 1 2 3 4 -f /shared/logs
 """
 
 import argparse
@@ -112,8 +118,14 @@ def finished_runs(folder: str | Path) -> dict[Run, RunRecord]:
     return out
 
 
-def train_command(run: Run, folder: str, config: str, extra: list[str]) -> list[str]:
-    """:return: the command line of one run."""
+def train_command(run: Run, folder: str, config: str | None, extra: list[str]) -> list[str]:
+    """
+    :param run: the cell
+    :param folder: log folder
+    :param config: hyperparameter file; None: the package's own (resolved where the run starts)
+    :param extra: further zoo flags
+    :return: the command line of one run
+    """
     return [
         sys.executable,
         "-m",
@@ -126,8 +138,7 @@ def train_command(run: Run, folder: str, config: str, extra: list[str]) -> list[
         str(run.seed),
         "-f",
         folder,
-        "-conf",
-        config,
+        *(["-conf", config] if config is not None else []),
         *extra,
     ]
 
@@ -135,7 +146,7 @@ def train_command(run: Run, folder: str, config: str, extra: list[str]) -> list[
 def run_matrix(
     runs: list[Run],
     folder: str,
-    configs: dict[str, str],
+    configs: dict[str, str | None],
     extra: list[str],
     n_jobs: int,
 ) -> dict[Run, int]:
@@ -208,10 +219,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--n-eval-envs", type=int, default=5, help="evaluation envs (one batched planner call)")
     parser.add_argument("--dry-run", action="store_true", help="print what would run")
+    parser.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: subprocesses on this machine; ray: one Ray task per run (needs the ray extra)",
+    )
+    parser.add_argument("--address", default=None, help="Ray cluster address (e.g. auto); default: a local cluster")
+    parser.add_argument("--gpus-per-run", type=float, default=0.0, help="GPUs each Ray task asks for (ray backend)")
     args, zoo_extra = parser.parse_known_args(argv)
 
+    if args.backend == "local" and (args.address or args.gpus_per_run):
+        raise SystemExit("error: --address and --gpus-per-run need --backend ray")
     register()
-    configs = {}
+    configs: dict[str, str | None] = {}
     targets: dict[tuple[str, str], int] = {}  # env steps each (algo, env) is asked for
     for algo in args.algos:
         config = os.path.join(args.conf_dir, f"{algo}.yml") if args.conf_dir else default_config(algo)
@@ -224,7 +245,8 @@ def main(argv: list[str] | None = None) -> None:
             except (ValueError, FileNotFoundError) as e:
                 raise SystemExit(f"error: {e}") from e
             targets[algo, env_id] = args.n_timesteps if args.n_timesteps > 0 else int(float(entry["n_timesteps"]))
-        configs[algo] = config
+        # The package's own file is left to each run to find: on a cluster it lies elsewhere on every node.
+        configs[algo] = None if not args.conf_dir else os.path.abspath(config)
 
     extra = [
         "--eval-freq",
@@ -245,12 +267,28 @@ def main(argv: list[str] | None = None) -> None:
             print(f"skip   {algo} {env_id} seed {seed}: finished in {done[run].path}")
         else:
             todo.append(run)
-    print(f"{len(todo)} runs to do, {args.n_jobs} at a time")
+    where = "as Ray tasks" if args.backend == "ray" else f"{args.n_jobs} at a time"
+    print(f"{len(todo)} runs to do, {where}")
+    folder = args.log_folder
+    if args.backend == "ray":
+        folder = os.path.abspath(folder)  # the same path on every node of the shared file system
+        extra = [*extra, "--uuid"]  # a run folder of its own: no two runs race for a run number
+
+    def command(run: Run) -> list[str]:
+        return train_command(run, folder, configs[run.algo], extra)
+
     if args.dry_run:
         for run in todo:
-            print(" ".join(train_command(run, args.log_folder, configs[run.algo], extra)))
+            print(" ".join(command(run)))
         return
-    status = run_matrix(todo, args.log_folder, configs, extra, args.n_jobs)
+    if not todo:
+        return
+    if args.backend == "ray":
+        from sb3_criticpi2.ray_runner import run_matrix_ray
+
+        status = run_matrix_ray(todo, command, Path(folder) / "benchmark", args.address, args.gpus_per_run)
+    else:
+        status = run_matrix(todo, folder, configs, extra, args.n_jobs)
     failed = [run for run, rc in status.items() if rc != 0]
     if failed:
         raise SystemExit(f"{len(failed)} run(s) failed: " + ", ".join(f"{r.algo}/{r.env}/seed{r.seed}" for r in failed))
