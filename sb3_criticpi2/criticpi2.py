@@ -488,6 +488,51 @@ class CriticPI2(OffPolicyAlgorithm):
             rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
             self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
 
+    def held_out_model_errors(self) -> dict[str, float]:
+        """
+        Errors of the learned reward and termination heads on the env steps stored since the last round
+        of updates, which they have not been trained on. ``train`` logs them before each round as
+        ``train/reward_heldout_rel_mse`` (MSE over the replay data's reward variance: 1 is no better than
+        predicting the mean), ``train/termination_heldout_accuracy`` and, when those steps hold
+        terminations, ``train/termination_heldout_recall`` (the share of them predicted).
+
+        :return: those values by name; empty with known reward functions, before the first round, or
+            when no step was stored since
+        """
+        model = self.policy.reward_model
+        buffer = self.replay_buffer
+        start = getattr(self, "_held_out_start", None)
+        if model is None or buffer is None or start is None:
+            return {}
+        n_new = (buffer.pos - start) % buffer.buffer_size
+        if n_new == 0:
+            return {}
+        idx = (start + np.arange(n_new)) % buffer.buffer_size  # (n_new,) positions stored since the last round
+        obs = buffer.observations[idx].reshape(n_new * buffer.n_envs, -1)
+        next_obs = buffer.next_observations[idx].reshape(n_new * buffer.n_envs, -1)
+        actions = buffer.actions[idx].reshape(n_new * buffer.n_envs, -1)
+        rewards = buffer.rewards[idx].reshape(-1)
+        ends = (buffer.dones[idx] * (1.0 - buffer.timeouts[idx])).reshape(-1) > 0  # terminations
+        if self._vec_normalize_env is not None:
+            obs = self._vec_normalize_env.normalize_obs(obs)
+            next_obs = self._vec_normalize_env.normalize_obs(next_obs)
+            rewards = self._vec_normalize_env.normalize_reward(rewards)
+
+        def tensor(x: np.ndarray) -> th.Tensor:
+            return th.as_tensor(x, dtype=th.float32, device=self.device)
+
+        with th.no_grad():
+            predicted = model.reward(tensor(obs), tensor(actions), tensor(next_obs)).cpu().numpy()
+            terminated = model.terminated(tensor(next_obs)).cpu().numpy()
+        variance = max(float(model.reward_normalizer.std.item()) ** 2, 1e-8)
+        errors = {
+            "reward_heldout_rel_mse": float(np.mean((predicted - rewards) ** 2)) / variance,
+            "termination_heldout_accuracy": float(np.mean(terminated == ends)),
+        }
+        if ends.any():
+            errors["termination_heldout_recall"] = float(np.mean(terminated[ends]))
+        return errors
+
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """
         Update the dynamics model (eq. 12), the reward and termination heads, the actor (imitation of
@@ -496,6 +541,8 @@ class CriticPI2(OffPolicyAlgorithm):
         :param gradient_steps: number of updates
         :param batch_size: sequences per update
         """
+        for key, value in self.held_out_model_errors().items():
+            self.logger.record(f"train/{key}", value)
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         self._update_normalizers()
@@ -584,6 +631,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
 
         self._n_updates += gradient_steps
+        self._held_out_start = self.replay_buffer.pos  # what is stored from here on is held out of this round
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             if values:

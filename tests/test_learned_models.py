@@ -1,0 +1,89 @@
+"""The learned reward and termination heads, on a real env whose episodes end by falling."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+
+from sb3_criticpi2 import CriticPI2
+
+ENV = "Hopper-v5"
+
+
+@pytest.fixture(scope="module")
+def hopper_model(tmp_path_factory):
+    th.set_num_threads(1)
+    model = CriticPI2(
+        "MlpPolicy",
+        ENV,
+        reward_model="learned",
+        learning_starts=1500,
+        train_freq=500,
+        gradient_steps=300,
+        seed=0,
+    )
+    folder = tmp_path_factory.mktemp("hopper_logs")
+    model.set_logger(configure(str(folder), ["csv"]))
+    model.learn(3_000, log_interval=1)
+    return model, folder
+
+
+def fresh_transitions(n_steps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Random-action transitions of new episodes: next observations and whether the step fell (terminated)."""
+    env = gym.make(ENV)
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    next_obs, fell = [], []
+    for _ in range(n_steps):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        next_obs.append(obs)
+        fell.append(terminated)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return np.array(next_obs, dtype=np.float32), np.array(fell)
+
+
+def test_the_learned_termination_fires_on_hoppers_falls(hopper_model):
+    model, _ = hopper_model
+    next_obs, fell = fresh_transitions(3_000, seed=123)
+    assert fell.sum() >= 50, "random Hopper episodes end by falling"
+    with th.no_grad():
+        predicted = model.policy.reward_model.terminated(th.as_tensor(next_obs)).numpy()
+    recall = predicted[fell].mean()
+    false_alarms = predicted[~fell].mean()
+    assert recall >= 0.8, recall
+    assert false_alarms <= 0.05, false_alarms
+
+
+def test_the_learned_reward_beats_the_mean_on_new_steps(hopper_model):
+    model, _ = hopper_model
+    env = gym.make(ENV)
+    obs, _ = env.reset(seed=7)
+    rows = []
+    for _ in range(500):
+        action = env.action_space.sample()
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        rows.append((obs, action, next_obs, reward))
+        obs = env.reset()[0] if terminated or truncated else next_obs
+    o, a, n, r = (np.array(x, dtype=np.float32) for x in zip(*rows, strict=True))
+    with th.no_grad():
+        predicted = model.policy.reward_model.reward(th.as_tensor(o), th.as_tensor(a), th.as_tensor(n)).numpy()
+    assert np.mean((predicted - r) ** 2) / np.var(r) < 0.3
+
+
+def test_held_out_errors_reach_the_logger(hopper_model):
+    model, folder = hopper_model
+    assert model.held_out_model_errors() == {}, "the run ended on a round of updates: nothing is held out"
+    log = (folder / "progress.csv").read_text().splitlines()
+    header = log[0].split(",")
+    for key in ("train/reward_heldout_rel_mse", "train/termination_heldout_accuracy", "train/termination_heldout_recall"):
+        column = header.index(key)
+        values = [float(row.split(",")[column]) for row in log[1:] if row.split(",")[column]]
+        assert values and all(0.0 <= v < np.inf for v in values), key
+
+
+def test_known_rewards_log_no_held_out_errors():
+    model = CriticPI2("MlpPolicy", "InvertedPendulum-v5", learning_starts=100, train_freq=100, gradient_steps=2, seed=0)
+    model.learn(300)
+    assert model.held_out_model_errors() == {}
