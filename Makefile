@@ -23,9 +23,11 @@ train-ip: install
 wheel-test:
 	PYTHON=$(PYTHON) bash .ci/wheel-test
 
-# The versions of the environment the suite passed in (run after make test).
+# The versions of the environment the suite passed in (run after make test and make docs).
 constraints:
-	$(PYTHON) -m pip freeze --exclude-editable | grep -v '^sb3-criticpi2' > constraints.txt
+	( echo "# The versions the test suite last passed with ($$(date -u +%F), $$($(PYTHON) --version))."; \
+	  echo "# Reproduce the published figures: pip install torch==2.13.0 && pip install -c constraints.txt -e \".[tests,docs,ray]\""; \
+	  $(PYTHON) -m pip freeze --exclude-editable | grep -v '^sb3-criticpi2' ) > constraints.txt
 
 # The documentation site (Sphinx, warnings as errors) in docs/_build/html.
 docs:

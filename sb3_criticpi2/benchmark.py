@@ -29,11 +29,13 @@ import sys
 import threading
 import time
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
+from sb3_criticpi2.suite import SUITE, SUITE_ALGOS
 from sb3_criticpi2.zoo import check_config, default_config, hyperparams_entry, load_hyperparams, register
 
 
@@ -145,18 +147,16 @@ def train_command(run: Run, folder: str, config: str | None, extra: list[str]) -
 
 def run_matrix(
     runs: list[Run],
+    commands: Callable[[Run], list[str]],
     folder: str,
-    configs: dict[str, str | None],
-    extra: list[str],
     n_jobs: int,
 ) -> dict[Run, int]:
     """
     Run the given cells, ``n_jobs`` at a time, never two of the same (algo, env) at once.
 
     :param runs: the cells to run
+    :param commands: the train command line of a cell
     :param folder: log folder
-    :param configs: algorithm -> hyperparameter file
-    :param extra: further zoo flags for every run
     :param n_jobs: parallel processes
     :return: exit status of each run
     """
@@ -183,7 +183,7 @@ def run_matrix(
             log_path = log_dir / f"{run.algo}_{run.env}_seed{run.seed}.log"
             start = time.time()
             print(f"start  {run.algo} {run.env} seed {run.seed} (log: {log_path})", flush=True)
-            command = train_command(run, folder, configs[run.algo], extra)
+            command = commands(run)
             with open(log_path, "w") as log:
                 rc = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT)
             outcome = "done" if rc == 0 else f"FAILED (exit {rc})"
@@ -208,14 +208,20 @@ def main(argv: list[str] | None = None) -> None:
     :param argv: command-line arguments (default: ``sys.argv[1:]``)
     """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algos", nargs="+", required=True, help="algorithm names (see sb3_criticpi2.zoo)")
-    parser.add_argument("--envs", nargs="+", required=True, help="gymnasium env ids")
+    parser.add_argument("--algos", nargs="+", default=None, help="algorithm names (see sb3_criticpi2.zoo)")
+    parser.add_argument("--envs", nargs="+", default=None, help="gymnasium env ids")
+    parser.add_argument(
+        "--suite",
+        action="store_true",
+        help="the six-env suite (sb3_criticpi2.suite): its budgets and evaluation intervals per env; "
+        "default --algos criticpi2 sac and every suite env",
+    )
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--n-jobs", type=int, default=1, help="runs in parallel (one process each)")
     parser.add_argument("-f", "--log-folder", default="logs")
     parser.add_argument("--conf-dir", default=None, help="folder of <algo>.yml files (default: hyperparams/)")
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="env steps per run (default: the yaml's)")
-    parser.add_argument("--eval-freq", type=int, default=1000)
+    parser.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations (default 1000)")
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--n-eval-envs", type=int, default=5, help="evaluation envs (one batched planner call)")
     parser.add_argument("--dry-run", action="store_true", help="print what would run")
@@ -228,6 +234,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--address", default=None, help="Ray cluster address (e.g. auto); default: a local cluster")
     parser.add_argument("--gpus-per-run", type=float, default=0.0, help="GPUs each Ray task asks for (ray backend)")
     args, zoo_extra = parser.parse_known_args(argv)
+    if args.suite:
+        args.algos = args.algos or list(SUITE_ALGOS)
+        args.envs = args.envs or list(SUITE)
+        outside = sorted(set(args.envs) - set(SUITE))
+        if outside:
+            raise SystemExit(f"error: --suite: {outside} not in the suite {sorted(SUITE)}")
+    if not args.algos or not args.envs:
+        raise SystemExit("error: give --algos and --envs (or --suite)")
 
     if args.backend == "local" and (args.address or args.gpus_per_run):
         raise SystemExit("error: --address and --gpus-per-run need --backend ray")
@@ -240,25 +254,33 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"error: no hyperparams/{algo}.yml for algorithm {algo!r}; give --conf-dir")
         for env_id in args.envs:
             try:
-                check_config(algo, env_id, config, n_timesteps_given=args.n_timesteps > 0)
+                check_config(algo, env_id, config, n_timesteps_given=args.n_timesteps > 0 or args.suite)
                 _, entry = hyperparams_entry(load_hyperparams(config), env_id, config)
             except (ValueError, FileNotFoundError) as e:
                 raise SystemExit(f"error: {e}") from e
-            targets[algo, env_id] = args.n_timesteps if args.n_timesteps > 0 else int(float(entry["n_timesteps"]))
+            if args.n_timesteps > 0:
+                targets[algo, env_id] = args.n_timesteps
+            elif args.suite:
+                targets[algo, env_id] = SUITE[env_id].budget
+            else:
+                targets[algo, env_id] = int(float(entry["n_timesteps"]))
         # The package's own file is left to each run to find: on a cluster it lies elsewhere on every node.
         configs[algo] = None if not args.conf_dir else os.path.abspath(config)
 
     extra = [
-        "--eval-freq",
-        str(args.eval_freq),
         "--eval-episodes",
         str(args.eval_episodes),
         "--n-eval-envs",
         str(args.n_eval_envs),
-        "-n",
-        str(args.n_timesteps),
         *zoo_extra,
     ]
+
+    def run_flags(run: Run) -> list[str]:
+        """The budget and evaluation interval of one cell."""
+        steps = targets[run.algo, run.env] if args.suite or args.n_timesteps > 0 else -1
+        freq = args.eval_freq or (SUITE[run.env].eval_freq if args.suite else 1000)
+        return ["-n", str(steps), "--eval-freq", str(freq)]
+
     done = finished_runs(args.log_folder)
     todo = []
     for algo, env_id, seed in itertools.product(args.algos, args.envs, args.seeds):
@@ -275,7 +297,7 @@ def main(argv: list[str] | None = None) -> None:
         extra = [*extra, "--uuid"]  # a run folder of its own: no two runs race for a run number
 
     def command(run: Run) -> list[str]:
-        return train_command(run, folder, configs[run.algo], extra)
+        return train_command(run, folder, configs[run.algo], [*run_flags(run), *extra])
 
     if args.dry_run:
         for run in todo:
@@ -288,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
 
         status = run_matrix_ray(todo, command, Path(folder) / "benchmark", args.address, args.gpus_per_run)
     else:
-        status = run_matrix(todo, folder, configs, extra, args.n_jobs)
+        status = run_matrix(todo, command, folder, args.n_jobs)
     failed = [run for run, rc in status.items() if rc != 0]
     if failed:
         raise SystemExit(f"{len(failed)} run(s) failed: " + ", ".join(f"{r.algo}/{r.env}/seed{r.seed}" for r in failed))

@@ -89,8 +89,22 @@ def test_benchmark_never_runs_one_algo_env_twice_at_once(tmp_path, monkeypatch):
 
     monkeypatch.setattr(benchmark.subprocess, "call", fake_call)
     runs = [benchmark.Run(a, e, s) for a in ("criticpi2", "sac") for e in ("A-v0", "B-v0") for s in range(3)]
-    status = benchmark.run_matrix(runs, str(tmp_path), {"criticpi2": "c.yml", "sac": "s.yml"}, [], n_jobs=4)
+    status = benchmark.run_matrix(runs, lambda r: benchmark.train_command(r, str(tmp_path), None, []), str(tmp_path), 4)
     assert len(status) == len(runs) and not any(clashes)
+
+
+def test_the_suite_sets_each_envs_budget_and_evaluations(tmp_path, capsys):
+    benchmark.main(["--suite", "--seeds", "0", "-f", str(tmp_path), "--dry-run"])
+    lines = [line for line in capsys.readouterr().out.splitlines() if "sb3_criticpi2.train" in line]
+    assert len(lines) == 2 * 6  # Critic PI2 and SAC on every suite env
+    hopper = next(line for line in lines if "--algo sac --env Hopper-v5" in line)
+    assert "-n 50000 --eval-freq 2500 --eval-episodes 5" in hopper
+    pendulum = next(line for line in lines if "--algo criticpi2 --env Pendulum-v1" in line)
+    assert "-n 10000 --eval-freq 500" in pendulum
+    with pytest.raises(SystemExit, match="not in the suite"):
+        benchmark.main(["--suite", "--envs", "CartPole-v1", "-f", str(tmp_path), "--dry-run"])
+    with pytest.raises(SystemExit, match="give --algos and --envs"):
+        benchmark.main(["-f", str(tmp_path), "--dry-run"])
 
 
 def test_report_writes_figures_and_tables(logs, tmp_path):
