@@ -3,13 +3,17 @@ Figures and tables from a benchmark's zoo logs (the paper's Fig. 3, Fig. 4 and T
 
 Reads every finished run under ``-f`` (see :mod:`sb3_criticpi2.benchmark`) and writes to ``-o``:
 
-- ``learning_curves_<env>.png``: evaluation return against env steps, mean +- std over seeds, one
-  line per algorithm, a dashed line at Critic PI2's final level (Fig. 3);
+- ``learning_curves_<env>.png``: evaluation return against env steps, the mean over seeds with a
+  min-max band, one line per algorithm ending in a cross at its budget, a dashed line at Critic
+  PI2's mean at the end of its budget (Fig. 3);
 - ``ablations_<env>.png``: Critic PI2 against its ablations (Fig. 4);
 - ``steps_to_threshold.md``: first evaluation at or above the env's threshold (1000 on
   InvertedPendulum, 9,300 on InvertedDoublePendulum), median and range over seeds;
 - ``planning_cost.md``: mean and median ms per env step of ``predict`` for each algorithm's saved
   model, timed in this process on one torch thread on the same observations (Table 3);
+- ``suite.md``: on every env of :mod:`sb3_criticpi2.suite` where Critic PI2 and SAC ran, their mean
+  returns at 10, 25, 50 and 100 % of the budget, the step at which Critic PI2's mean first reaches
+  SAC's final mean, the evaluations where it is below SAC's, and its planning ms per step;
 - ``summary.json``: all of the above as numbers.
 
 Example::
@@ -70,6 +74,16 @@ def collect(runs: dict[Run, RunRecord]) -> dict[str, dict[str, dict[int, tuple[n
     return curves
 
 
+def seed_table(per_seed: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """
+    :param per_seed: seed -> (steps, returns)
+    :return: the evaluation steps all seeds share (E,) and the returns there (seeds, E)
+    """
+    common = sorted(set.intersection(*(set(steps.tolist()) for steps, _ in per_seed.values())))
+    table = np.array([[dict(zip(s.tolist(), r, strict=True))[t] for t in common] for s, r in per_seed.values()])  # (seeds, E)
+    return np.array(common), table
+
+
 def mean_std(per_seed: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Mean and std over seeds at the evaluation steps all seeds share.
@@ -77,9 +91,8 @@ def mean_std(per_seed: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.nda
     :param per_seed: seed -> (steps, returns)
     :return: steps, mean, std
     """
-    common = sorted(set.intersection(*(set(steps.tolist()) for steps, _ in per_seed.values())))
-    table = np.array([[dict(zip(s.tolist(), r, strict=True))[t] for t in common] for s, r in per_seed.values()])  # (seeds, E)
-    return np.array(common), table.mean(axis=0), table.std(axis=0)
+    steps, table = seed_table(per_seed)
+    return steps, table.mean(axis=0), table.std(axis=0)
 
 
 def steps_to_threshold(steps: np.ndarray, returns: np.ndarray, threshold: float) -> int | None:
@@ -90,7 +103,9 @@ def steps_to_threshold(steps: np.ndarray, returns: np.ndarray, threshold: float)
 
 def plot_curves(curves: dict, algos: tuple[str, ...], env_id: str, path: Path, title: str) -> bool:
     """
-    One figure: mean +- std over seeds per algorithm, dashed at Critic PI2's final level.
+    One figure: the mean over seeds per algorithm with its min-max band over seeds (never beyond the
+    returns the seeds reached), a cross at the end of each curve's budget, and a dashed line at
+    Critic PI2's mean at the end of its budget.
 
     :return: whether anything was drawn
     """
@@ -105,20 +120,23 @@ def plot_curves(curves: dict, algos: tuple[str, ...], env_id: str, path: Path, t
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     spans = []
     for algo in present:
-        steps, mean, std = mean_std(curves[env_id][algo])
+        steps, table = seed_table(curves[env_id][algo])
+        mean = table.mean(axis=0)
         n = len(curves[env_id][algo])
-        label = f"{LABELS.get(algo, algo)} ({n} seed{'s' if n > 1 else ''})"
+        label = f"{LABELS.get(algo, algo)} ({n} seed{'s' if n > 1 else ''}, {steps[-1]:,} steps)"
         (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=label)
-        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.15)
+        ax.fill_between(steps, table.min(axis=0), table.max(axis=0), color=line.get_color(), alpha=0.15)
+        ax.plot(steps[-1], mean[-1], marker="x", markersize=9, color=line.get_color())  # the end of its budget
         spans.append(steps)
         if algo == "criticpi2":
-            ax.axhline(mean[-1], color=line.get_color(), linestyle="--", linewidth=1, label="Critic PI2, final level")
+            final = f"Critic PI2 at {steps[-1]:,} steps: {mean[-1]:,.0f}"
+            ax.axhline(mean[-1], color=line.get_color(), linestyle="--", linewidth=1, label=final)
     all_steps = np.concatenate(spans)
     if all_steps.max() > 20 * all_steps.min():
         ax.set_xscale("log")  # budgets differ by more than an order of magnitude
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return (mean over episodes)")
-    ax.set_title(title)
+    ax.set_title(f"{title}\nline: mean over seeds; band: min-max over seeds; x: end of the budget", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -211,6 +229,69 @@ def cost_table(rows: dict[str, dict], env_id: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def return_at(steps: np.ndarray, mean: np.ndarray, step: float) -> float | None:
+    """:return: the mean return of the last evaluation at or before ``step``, or None if there is none."""
+    before = np.nonzero(steps <= step)[0]
+    return float(mean[before[-1]]) if len(before) else None
+
+
+def suite_table(curves: dict, planning_ms: dict[str, float]) -> tuple[str, dict]:
+    """
+    The suite section: Critic PI2 against SAC on every suite env where both ran.
+
+    :param curves: see :func:`collect`
+    :param planning_ms: env -> median ms per step of Critic PI2's ``predict`` (may lack envs)
+    :return: the markdown and its numbers
+    """
+    from sb3_criticpi2.suite import BUDGET_FRACTIONS, SUITE
+
+    returns = [
+        "| env | budget | algorithm | seeds | " + " | ".join(f"{f:.0%} of budget" for f in BUDGET_FRACTIONS) + " |",
+        "|---|---|---|---|" + "---|" * len(BUDGET_FRACTIONS),
+    ]
+    against = [
+        "| env | SAC's final mean | Critic PI2 first reaches it at | within 1/3 of the budget | "
+        "evaluations where Critic PI2's mean < SAC's | Critic PI2 planning ms/step |",
+        "|---|---|---|---|---|---|",
+    ]
+    numbers: dict = {}
+    for env_id, spec in SUITE.items():
+        runs = curves.get(env_id, {})
+        if "criticpi2" not in runs or "sac" not in runs:
+            continue
+        means = {}
+        for algo in ("criticpi2", "sac"):
+            steps, mean, _ = mean_std(runs[algo])
+            means[algo] = (steps, mean)
+            at = [return_at(steps, mean, f * spec.budget) for f in BUDGET_FRACTIONS]
+            cells = " | ".join("-" if v is None else f"{v:,.1f}" for v in at)
+            returns.append(f"| {env_id} | {spec.budget:,} | {LABELS[algo]} | {len(runs[algo])} | {cells} |")
+            numbers.setdefault(env_id, {})[algo] = {"at_fractions": dict(zip(BUDGET_FRACTIONS, at, strict=True))}
+        sac_final = float(means["sac"][1][-1])
+        steps, mean = means["criticpi2"]
+        reach = steps_to_threshold(steps, mean, sac_final)
+        shared = sorted(set(steps.tolist()) & set(means["sac"][0].tolist()))
+        ours = dict(zip(steps.tolist(), mean, strict=True))
+        theirs = dict(zip(means["sac"][0].tolist(), means["sac"][1], strict=True))
+        below = [t for t in shared if ours[t] < theirs[t]]
+        within = "yes" if reach is not None and reach <= spec.budget / 3 else "no"
+        ms = planning_ms.get(env_id)
+        against.append(
+            f"| {env_id} | {sac_final:,.1f} | {'not reached' if reach is None else f'{reach:,}'} | {within} | "
+            f"{len(below)} of {len(shared)} | {'-' if ms is None else f'{ms:.2f}'} |"
+        )
+        numbers[env_id].update(
+            sac_final=sac_final, criticpi2_reaches_sac_final=reach, below_sac=below, planning_ms=ms, budget=spec.budget
+        )
+    if len(returns) == 2:
+        return "", numbers
+    text = (
+        "Mean evaluation return over seeds (5 deterministic episodes each) at the last evaluation within each share "
+        "of the budget.\n\n" + "\n".join(returns) + "\n\n" + "\n".join(against) + "\n"
+    )
+    return text, numbers
+
+
 def main(argv: list[str] | None = None) -> None:
     """
     Command-line entry point.
@@ -266,6 +347,20 @@ def main(argv: list[str] | None = None) -> None:
             (out / "planning_cost.md").write_text(cost_table(rows, args.timing_env))
             written.append(out / "planning_cost.md")
             summary["planning_cost"] = {"env": args.timing_env, "rows": rows}
+    from sb3_criticpi2.suite import SUITE
+
+    planning: dict[str, float] = {}
+    if args.timing_steps > 0:
+        for env_id in SUITE:
+            seed0 = sorted((r for r in runs if r.env == env_id and r.algo == "criticpi2"), key=lambda r: r.seed)
+            if seed0 and env_id in curves and "sac" in curves[env_id]:
+                rows = time_predict({"criticpi2": runs[seed0[0]]}, env_id, args.timing_steps)
+                planning[env_id] = rows["criticpi2"]["median_ms"]
+    suite_text, suite_numbers = suite_table(curves, planning)
+    if suite_text:
+        (out / "suite.md").write_text(suite_text)
+        written.append(out / "suite.md")
+        summary["suite"] = suite_numbers
     write_results(out / "summary.json", summary)
     written.append(out / "summary.json")
     for path in written:

@@ -116,6 +116,27 @@ def test_report_writes_figures_and_tables(logs, tmp_path):
     assert all(f"| {algo} |" in table for algo in ALGOS) and "not reached" in table
     cost = (out / "planning_cost.md").read_text()
     assert all(name in cost for name in ("Critic PI2", "PI2 (H=50)", "MPC", "DDPG", "SAC"))
+    suite = (out / "suite.md").read_text()  # InvertedPendulum-v5 is a suite env
+    assert f"| {ENV} | 10,000 | Critic PI2 | 1 |" in suite and f"| {ENV} | 10,000 | SAC | 1 |" in suite
+
+
+def test_the_suite_table_compares_with_sacs_final_mean():
+    steps = np.array([1000, 2000, 3000, 4000, 10_000])
+    curves = {
+        "Pendulum-v1": {
+            "criticpi2": {
+                0: (steps, np.array([-900, -200, -150, -160, -140.0])),
+                1: (steps, np.array([-700, -300, -150, -140, -160.0])),
+            },
+            "sac": {0: (steps, np.array([-1200, -1000, -400, -100, -150.0]))},
+        }
+    }
+    text, numbers = report.suite_table(curves, {"Pendulum-v1": 1.5})
+    # Critic PI2's mean: -800, -250, -150, -150, -150; SAC's final mean -150 is first reached at 3,000 (<= 10,000 / 3).
+    assert numbers["Pendulum-v1"]["criticpi2_reaches_sac_final"] == 3000
+    assert numbers["Pendulum-v1"]["below_sac"] == [4000]  # -150 against SAC's -100 there
+    assert "| Pendulum-v1 | -150.0 | 3,000 | yes | 1 of 5 | 1.50 |" in text
+    assert numbers["Pendulum-v1"]["criticpi2"]["at_fractions"][0.25] == -250.0  # the last evaluation by 2,500
 
 
 def test_report_on_an_empty_folder_says_so(tmp_path):
