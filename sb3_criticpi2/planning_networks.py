@@ -21,10 +21,12 @@ On a CPU with AMX tiles such a 256 x 257 by 257 x N product runs 1.9x faster at 
 N = 512, with a relative error of ~2.4e-3 (random inputs).
 """
 
+import contextlib
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
+import numpy as np
 import torch as th
 from torch import nn
 from torch.nn import functional as F
@@ -69,6 +71,29 @@ ACTIVATIONS: dict[type[nn.Module], Callable[[th.Tensor], th.Tensor]] = {
     nn.LeakyReLU: F.leaky_relu_,
     nn.Hardswish: functools.partial(F.hardswish, inplace=True),
 }
+
+
+def denormals_flushed() -> bool:
+    """:return: whether this thread's CPU flushes denormal floats to zero (``torch.set_flush_denormal``)"""
+    return bool(np.float32(1e-39) * np.float32(1.0) == 0.0)  # 1e-39 is below float32's smallest normal
+
+
+@contextlib.contextmanager
+def flush_denormals() -> Iterator[None]:
+    """
+    Flush denormal floats to zero inside the block, and give the caller's setting back after it.
+
+    Long imagined rollouts (MPC and PI2 with horizon 50) drive SiLU inputs far negative, where its
+    outputs are denormal and each operation on them costs many cycles: MPC's trained model planned in
+    111-117 ms per step, 82 ms with denormals flushed. Values that small change nothing a planner
+    reads, and a rollout without denormals is bitwise the same either way.
+    """
+    previous = denormals_flushed()
+    th.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        th.set_flush_denormal(previous)
 
 
 def _in_place(module: nn.Module) -> Callable[[th.Tensor], th.Tensor]:

@@ -1,5 +1,6 @@
 """Networks of Critic PI2 and the policy that holds them and plans with them."""
 
+import contextlib
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
-from sb3_criticpi2.planning_networks import PlanningNetworks, amx_available, check_bf16_supported
+from sb3_criticpi2.planning_networks import PlanningNetworks, amx_available, check_bf16_supported, flush_denormals
 from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
 
 
@@ -514,7 +515,8 @@ class CriticPI2Policy(BasePolicy):
             generator = self._eval_generator
         else:
             generator = self.generator
-        with th.inference_mode():
+        flush = flush_denormals() if obs.device.type == "cpu" else contextlib.nullcontext()
+        with th.inference_mode(), flush:
             nets = self.planning_networks()
             return plan(
                 obs.float(),

@@ -197,3 +197,39 @@ def test_bf16_planning_option(tmp_path):
         with pytest.raises(ValueError, match="bf16_planning"):
             auto.policy.bf16_planning = bad
     assert auto.policy.bf16_planning == (not amx_available())  # a refused value changes nothing
+
+
+@pytest.mark.parametrize("caller_flushes", [False, True])
+def test_planning_flushes_denormals_and_gives_the_callers_setting_back(caller_flushes, monkeypatch):
+    from sb3_criticpi2 import policies
+    from sb3_criticpi2.planning_networks import denormals_flushed
+
+    model = CriticPI2("MlpPolicy", "InvertedPendulum-v5", seed=0)
+    obs = th.zeros(1, 4)
+    inside = []
+    real_plan = policies.plan
+
+    def recording_plan(*args, **kwargs):
+        inside.append(denormals_flushed())
+        return real_plan(*args, **kwargs)
+
+    monkeypatch.setattr(policies, "plan", recording_plan)
+    th.set_flush_denormal(caller_flushes)
+    try:
+        model.policy.plan(obs)
+        after = denormals_flushed()
+    finally:
+        th.set_flush_denormal(False)
+    assert inside == [True] and after == caller_flushes
+
+
+def test_flushing_denormals_leaves_a_plan_without_them_bitwise_alone():
+    model = CriticPI2("MlpPolicy", "InvertedDoublePendulum-v5", seed=0)
+    obs = th.as_tensor(np.random.default_rng(0).normal(size=(4, 9)), dtype=th.float32) * 0.1
+    flushed = model.policy.plan(obs, deterministic=True).action
+    from sb3_criticpi2 import planning_networks
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(planning_networks.th, "set_flush_denormal", lambda mode: False)  # planning without the flag
+        plain = model.policy.plan(obs, deterministic=True).action
+    assert th.equal(flushed, plain)
