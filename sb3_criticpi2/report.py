@@ -208,6 +208,11 @@ def time_predict(records: dict[str, RunRecord], env_id: str, n_steps: int, seed:
             model.predict(x, deterministic=True)
             times.append(1000.0 * (time.perf_counter() - start))
         rows[algo] = {"mean_ms": float(np.mean(times)), "median_ms": float(np.median(times)), "n": n}
+        config = getattr(model.policy, "planner_config", None)
+        if config is not None:
+            rows[algo]["K"] = list(config.samples_per_iteration)
+            rows[algo]["M"] = config.n_iterations
+            rows[algo]["H"] = config.horizon
     return rows
 
 
@@ -216,8 +221,9 @@ def cost_table(rows: dict[str, dict], env_id: str) -> str:
     ref = rows.get("criticpi2", {}).get("median_ms")
     lines = [
         f"Planning cost of `predict` per env step on {env_id}, one process, one torch thread.\n",
-        "| algorithm | mean ms/step | median ms/step | median / Critic PI2 | paper mean (GPU) | paper ratio |",
-        "|---|---|---|---|---|---|",
+        "| algorithm | K per iteration | M | H | mean ms/step | median ms/step | median / Critic PI2 | paper mean (GPU) "
+        "| paper ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for algo, row in rows.items():
         ratio = f"{row['median_ms'] / ref:.3g}x" if ref else "-"
@@ -225,7 +231,11 @@ def cost_table(rows: dict[str, dict], env_id: str) -> str:
         paper_ratio = f"{paper / PAPER_COST_S['criticpi2']:.3g}x" if paper is not None else "-"
         paper_ms = f"{1000 * paper:.1f} ms" if paper is not None else "-"
         name = LABELS.get(algo, algo)
-        lines.append(f"| {name} | {row['mean_ms']:.3f} | {row['median_ms']:.3f} | {ratio} | {paper_ms} | {paper_ratio} |")
+        k = ", ".join(map(str, row["K"])) if "K" in row else "-"
+        planner = f"{k} | {row.get('M', '-')} | {row.get('H', '-')}"
+        lines.append(
+            f"| {name} | {planner} | {row['mean_ms']:.3f} | {row['median_ms']:.3f} | {ratio} | {paper_ms} | {paper_ratio} |"
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -116,6 +116,8 @@ def test_report_writes_figures_and_tables(logs, tmp_path):
     assert all(f"| {algo} |" in table for algo in ALGOS) and "not reached" in table
     cost = (out / "planning_cost.md").read_text()
     assert all(name in cost for name in ("Critic PI2", "PI2 (H=50)", "MPC", "DDPG", "SAC"))
+    assert "| Critic PI2 | 32, 32, 32 | 3 | 3 |" in cost  # the InvertedPendulum entry: 32 in every iteration
+    assert "| MPC (H=50, K=1000) | 1000 | 1 | 10 |" in cost and "| SAC | - | - | - |" in cost  # horizon:10 here
     suite = (out / "suite.md").read_text()  # InvertedPendulum-v5 is a suite env
     assert f"| {ENV} | 10,000 | Critic PI2 | 1 |" in suite and f"| {ENV} | 10,000 | SAC | 1 |" in suite
 
