@@ -17,7 +17,7 @@ extensions = [
     "sphinx-mathjax-offline",  # MathJax shipped with the site: equations render without a network
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
-exclude_patterns = ["_build", "results/*.md"]
+exclude_patterns = ["_build", "results/*.md", "results/**/*.md"]  # the report's tables, shown inside results.md
 myst_enable_extensions = ["dollarmath", "colon_fence"]
 myst_heading_anchors = 3
 
