@@ -738,6 +738,10 @@ class CriticPI2(OffPolicyAlgorithm):
         model.policy.generator.set_state(model.planner_generator_state)
         return model
 
+    def _excluded_save_params(self) -> list[str]:
+        # A position in this run's replay buffer: meaningless for the buffer a loaded model gets.
+        return [*super()._excluded_save_params(), "_held_out_start"]
+
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], ["planner_generator_state"]
 

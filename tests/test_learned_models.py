@@ -87,3 +87,12 @@ def test_known_rewards_log_no_held_out_errors():
     model = CriticPI2("MlpPolicy", "InvertedPendulum-v5", learning_starts=100, train_freq=100, gradient_steps=2, seed=0)
     model.learn(300)
     assert model.held_out_model_errors() == {}
+
+
+def test_a_loaded_model_holds_nothing_out_of_a_buffer_it_did_not_fill(hopper_model, tmp_path):
+    model, _ = hopper_model
+    model._held_out_start = 100  # as if 100 steps of its own buffer were stored after the last round
+    assert model.held_out_model_errors()
+    model.save(tmp_path / "hopper")
+    loaded = CriticPI2.load(tmp_path / "hopper", env=gym.make(ENV))  # an empty buffer of its own
+    assert not hasattr(loaded, "_held_out_start") and loaded.held_out_model_errors() == {}
