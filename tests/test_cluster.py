@@ -84,3 +84,15 @@ def test_two_workers_fill_one_journal_study(tmp_path):
     assert all(t.state.is_finished() for t in study.trials)
     assert all("n_samples" in t.params and "horizon" in t.params for t in study.trials)  # our search space
     assert Path(tmp_path / "logs" / "criticpi2").is_dir()
+
+
+def test_ctrl_c_cancels_the_unfinished_runs(ray_cluster, tmp_path, monkeypatch, capsys):
+    from sb3_criticpi2.ray_runner import run_matrix_ray
+
+    cancelled = []
+    monkeypatch.setattr(ray_cluster, "wait", lambda refs, num_returns: (_ for _ in ()).throw(KeyboardInterrupt))
+    monkeypatch.setattr(ray_cluster, "cancel", lambda ref, force: cancelled.append(ref))
+    runs = [benchmark.Run("sac", ENV, seed) for seed in (0, 1, 2)]
+    with pytest.raises(KeyboardInterrupt):
+        run_matrix_ray(runs, lambda run: [sys.executable, "-c", "pass"], tmp_path / "benchmark")
+    assert len(cancelled) == 3 and "cancelled 3 unfinished run(s)" in capsys.readouterr().out
