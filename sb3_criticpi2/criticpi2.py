@@ -444,21 +444,35 @@ class CriticPI2(OffPolicyAlgorithm):
 
     # -------------------------------------------------------------- training
 
-    def _update_normalizers(self) -> None:
-        """Set the input and target statistics of the networks from (up to 100k) stored transitions."""
+    def _stored_transitions(
+        self, positions: slice | np.ndarray, max_rows: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """
+        :param positions: buffer positions to read (every env's transition at each)
+        :param max_rows: draw this many of the transitions at random when there are more
+        :return: observations, actions, next observations, rewards and terminations (bool), one row per
+            transition, observations and rewards normalised as the networks see them (``VecNormalize``)
+        """
         buffer = self.replay_buffer
-        size = buffer.size()
-        obs = buffer.observations[:size].reshape(size * buffer.n_envs, -1)
-        next_obs = buffer.next_observations[:size].reshape(size * buffer.n_envs, -1)
-        rewards = buffer.rewards[:size].reshape(-1)
-        ends = (buffer.dones[:size] * (1.0 - buffer.timeouts[:size])).reshape(-1) > 0  # terminations
-        if obs.shape[0] > 100_000:
-            idx = np.random.randint(0, obs.shape[0], size=100_000)
-            obs, next_obs, rewards, ends = obs[idx], next_obs[idx], rewards[idx], ends[idx]
+        obs = buffer.observations[positions]  # (P, n_envs, obs_dim)
+        rows = obs.shape[0] * buffer.n_envs
+        obs = obs.reshape(rows, -1)
+        actions = buffer.actions[positions].reshape(rows, -1)
+        next_obs = buffer.next_observations[positions].reshape(rows, -1)
+        rewards = buffer.rewards[positions].reshape(-1)
+        ends = (buffer.dones[positions] * (1.0 - buffer.timeouts[positions])).reshape(-1) > 0  # terminations
+        if max_rows is not None and rows > max_rows:
+            idx = np.random.randint(0, rows, size=max_rows)
+            obs, actions, next_obs, rewards, ends = obs[idx], actions[idx], next_obs[idx], rewards[idx], ends[idx]
         if self._vec_normalize_env is not None:
             obs = self._vec_normalize_env.normalize_obs(obs)
             next_obs = self._vec_normalize_env.normalize_obs(next_obs)
             rewards = self._vec_normalize_env.normalize_reward(rewards)
+        return obs, actions, next_obs, rewards, ends
+
+    def _update_normalizers(self) -> None:
+        """Set the input and target statistics of the networks from (up to 100k) stored transitions."""
+        obs, _, next_obs, rewards, ends = self._stored_transitions(slice(None, self.replay_buffer.size()), 100_000)
         obs_t = th.as_tensor(obs, dtype=th.float32, device=self.device)
         next_t = th.as_tensor(next_obs, dtype=th.float32, device=self.device)
         self.policy.obs_normalizer.update(obs_t)
@@ -507,16 +521,8 @@ class CriticPI2(OffPolicyAlgorithm):
         n_new = (buffer.pos - start) % buffer.buffer_size
         if n_new == 0:
             return {}
-        idx = (start + np.arange(n_new)) % buffer.buffer_size  # (n_new,) positions stored since the last round
-        obs = buffer.observations[idx].reshape(n_new * buffer.n_envs, -1)
-        next_obs = buffer.next_observations[idx].reshape(n_new * buffer.n_envs, -1)
-        actions = buffer.actions[idx].reshape(n_new * buffer.n_envs, -1)
-        rewards = buffer.rewards[idx].reshape(-1)
-        ends = (buffer.dones[idx] * (1.0 - buffer.timeouts[idx])).reshape(-1) > 0  # terminations
-        if self._vec_normalize_env is not None:
-            obs = self._vec_normalize_env.normalize_obs(obs)
-            next_obs = self._vec_normalize_env.normalize_obs(next_obs)
-            rewards = self._vec_normalize_env.normalize_reward(rewards)
+        positions = (start + np.arange(n_new)) % buffer.buffer_size  # (n_new,) stored since the last round
+        obs, actions, next_obs, rewards, ends = self._stored_transitions(positions)
 
         def tensor(x: np.ndarray) -> th.Tensor:
             return th.as_tensor(x, dtype=th.float32, device=self.device)

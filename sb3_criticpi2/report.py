@@ -30,6 +30,7 @@ import numpy as np
 
 from sb3_criticpi2.benchmark import Run, RunRecord, finished_runs
 from sb3_criticpi2.provenance import write_results
+from sb3_criticpi2.suite import BUDGET_FRACTIONS, SUITE
 
 THRESHOLDS = {
     "InvertedPendulum-v4": 1000.0,
@@ -253,8 +254,6 @@ def suite_table(curves: dict, planning_ms: dict[str, float]) -> tuple[str, dict]
     :param planning_ms: env -> median ms per step of Critic PI2's ``predict`` (may lack envs)
     :return: the markdown and its numbers
     """
-    from sb3_criticpi2.suite import BUDGET_FRACTIONS, SUITE
-
     returns = [
         "| env | budget | algorithm | seeds | " + " | ".join(f"{f:.0%} of budget" for f in BUDGET_FRACTIONS) + " |",
         "|---|---|---|---|" + "---|" * len(BUDGET_FRACTIONS),
@@ -357,8 +356,6 @@ def main(argv: list[str] | None = None) -> None:
             (out / "planning_cost.md").write_text(cost_table(rows, args.timing_env))
             written.append(out / "planning_cost.md")
             summary["planning_cost"] = {"env": args.timing_env, "rows": rows}
-    from sb3_criticpi2.suite import SUITE
-
     planning: dict[str, float] = {}
     if args.timing_steps > 0:
         for env_id in SUITE:
