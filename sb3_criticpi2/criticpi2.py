@@ -342,6 +342,7 @@ class CriticPI2(OffPolicyAlgorithm):
             **self.policy_kwargs,
         )
         self.policy = self.policy.to(self.device)
+        self.policy.check_device()
         # The planner's seed is kept with the model, so deterministic actions survive save/load
         # also for an unseeded model (which draws one from numpy's global generator).
         if getattr(self, "planner_seed", None) is None:
@@ -741,7 +742,7 @@ class CriticPI2(OffPolicyAlgorithm):
             force_reset=force_reset,
             **kwargs,
         )
-        model.policy.generator.set_state(model.planner_generator_state)
+        model.policy.set_generator_state(model.planner_generator_state)
         return model
 
     def _excluded_save_params(self) -> list[str]:

@@ -118,6 +118,15 @@ def _mean_columns(samples_per_iteration: tuple[int, ...], dtype: th.dtype, devic
     return flags
 
 
+def reads_scores_on_host(device: th.device) -> bool:
+    """
+    :param device: where the planner runs
+    :return: whether the planner reads a sum of the scores to skip the non-finite-score guard (a CPU);
+        elsewhere the guard always runs, since the read would wait for the device
+    """
+    return device.type == "cpu"
+
+
 def imagine_returns(
     obs: th.Tensor,
     candidates: th.Tensor,
@@ -216,6 +225,7 @@ def plan(
         mean = init_mean.clone()
     act_dim = mean.shape[-1]
     value = value_fn if config.use_critic else None
+    on_host = reads_scores_on_host(obs.device)
 
     scores_seen, actions_seen = [], []  # per iteration: (B, K_m) scores and (B, K_m, A) first actions
     std = config.init_std
@@ -239,7 +249,8 @@ def plan(
         keep = None
         # One reduction decides (a NaN or inf anywhere makes the sum non-finite; a finite sum that
         # overflows only sends finite scores down the careful path): ~15 us less than isfinite().all().
-        if not math.isfinite(returns.sum().item()):
+        # Off the CPU the careful path always runs: reading the sum would wait for the device.
+        if not on_host or not math.isfinite(returns.sum().item()):
             # A model that diverged must not poison the update: non-finite scores get the lowest finite
             # score for the weighting and zero weight afterwards (all non-finite: uniform weights).
             finite = th.isfinite(returns)  # (B, K_m)

@@ -319,8 +319,8 @@ class CriticPI2Policy(BasePolicy):
     :param bf16_planning: round the inputs of the planning networks' hidden-to-hidden GEMMs to
         bfloat16 (float32 accumulation and results) in batches of at least 128 samples, i.e. when 4 or
         more envs are planned in one call; smaller batches (one env), the first and output layers and
-        training stay float32. None: where the CPU has AMX tiles (a 256-wide layer on 256 samples runs
-        2.8x faster), else False. True needs torch >= 2.9
+        training stay float32. None: where the networks are on a CPU with AMX tiles (a 256-wide layer
+        on 256 samples runs 2.8x faster), else False. True needs torch >= 2.9 and the CPU
     :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer arguments besides the learning rate
@@ -365,7 +365,8 @@ class CriticPI2Policy(BasePolicy):
         self.outcome_fn = outcome_fn
         self.plan_in_predict = plan_in_predict
         self.bf16_planning = bf16_planning  # checked by the setter
-        self.generator = th.Generator()
+        # On the networks' device (torch.randn refuses a generator of another device): see :attr:`generator`.
+        self._generator = th.Generator()
         self._eval_generator = th.Generator()
         self.planner_seed = planner_seed
         self.seed(planner_seed)
@@ -460,6 +461,55 @@ class CriticPI2Policy(BasePolicy):
         self.generator.manual_seed(seed)
         self.planner_seed = seed
 
+    @property
+    def generator(self) -> th.Generator:
+        """
+        The planner's running generator (planning noise and exploration noise), on the networks' device.
+
+        After the policy moved to another device, the generator there is seeded from one draw of the
+        old one, so a seeded run stays reproducible on every device (the streams of a CPU and a CUDA
+        generator differ, so a move changes which noise follows).
+        """
+        device = self.device
+        if self._generator.device != device:
+            seed = int(th.randint(2**62, (1,), generator=self._generator).item())
+            self._generator = th.Generator(device=device).manual_seed(seed)
+        return self._generator
+
+    def set_generator_state(self, state: th.Tensor) -> None:
+        """
+        Restore the running generator from :meth:`th.Generator.get_state`, saved on any device.
+
+        :param state: the saved state (a CPU byte tensor)
+        :raises ValueError: if the state belongs to no generator this machine can make
+        """
+        generator = self.generator
+        try:
+            generator.set_state(state)
+            return
+        except RuntimeError:
+            pass
+        # Saved on another kind of device (a CPU state has 5,056 bytes, a CUDA one 16): restore it
+        # there, then move it as :attr:`generator` does.
+        for device in ("cpu", "cuda"):
+            if device == generator.device.type or (device == "cuda" and not th.cuda.is_available()):
+                continue
+            other = th.Generator(device=device)
+            try:
+                other.set_state(state)
+            except RuntimeError:
+                continue
+            self._generator = other
+            _ = self.generator
+            return
+        raise ValueError(f"the saved planner generator state ({state.numel()} bytes) fits no generator of this machine")
+
+    def _eval_generator_for(self, device: th.device) -> th.Generator:
+        """:return: the generator ``deterministic=True`` restarts from the seed, on ``device``."""
+        if self._eval_generator.device != device:
+            self._eval_generator = th.Generator(device=device)
+        return self._eval_generator
+
     def unscale_action_tensor(self, action: th.Tensor) -> th.Tensor:
         """:return: the action mapped from [-1, 1] to the env's bounds."""
         return th.addcmul(self.action_centre, action, self.action_half_range)
@@ -497,9 +547,19 @@ class CriticPI2Policy(BasePolicy):
         # The setting too: assigning ``policy.bf16_planning`` takes effect at the next call.
         versions = (self.bf16_planning, self._optimizer_steps, *((t.data_ptr(), t._version) for t in self._planning_tensors))
         if self._planning_cache is None or self._planning_cache[0] != versions:
-            bf16 = amx_available() if self.bf16_planning is None else self.bf16_planning
+            self.check_device()
+            on_cpu = self.device.type == "cpu"
+            bf16 = (on_cpu and amx_available()) if self.bf16_planning is None else self.bf16_planning
             self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic, bf16=bf16))
         return self._planning_cache[1]
+
+    def check_device(self) -> None:
+        """:raises ValueError: where a setting does not work on the networks' device."""
+        if self.bf16_planning and self.device.type != "cpu":
+            raise ValueError(
+                f"bf16_planning=True rounds oneDNN's CPU GEMM inputs; the networks are on {self.device}: "
+                "use bf16_planning=None or False there"
+            )
 
     def plan(self, obs: th.Tensor, deterministic: bool = False) -> PlanResult:
         """
@@ -511,8 +571,7 @@ class CriticPI2Policy(BasePolicy):
         :return: expert actions in [-1, 1] and planner statistics
         """
         if deterministic:
-            self._eval_generator.manual_seed(self.planner_seed)
-            generator = self._eval_generator
+            generator = self._eval_generator_for(obs.device).manual_seed(self.planner_seed)
         else:
             generator = self.generator
         flush = flush_denormals() if obs.device.type == "cpu" else contextlib.nullcontext()

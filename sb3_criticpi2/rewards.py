@@ -95,8 +95,9 @@ _PENALTY_WEIGHTS = th.tensor([0.01, 1.0, 1e-3, 5e-3])
 _SELECT = th.eye(8)
 _TIP_AND_FACTORS = th.cat([_TIP_FROM_OBS, _SELECT[:, _PRODUCT_LEFT], _SELECT[:, _PRODUCT_RIGHT]], dim=1)
 _TIP_AND_FACTORS_OFFSET = th.cat([_TIP_OFFSET, th.zeros(8)])
-_CONSTANTS: dict[th.dtype, tuple[th.Tensor, ...]] = {
-    th.float32: (_TIP_AND_FACTORS_OFFSET, _TIP_AND_FACTORS, _TIP_FROM_PRODUCTS, _PENALTY_WEIGHTS)
+# Copies per (dtype, device), made at the first call there.
+_CONSTANTS: dict[tuple[th.dtype, th.device], tuple[th.Tensor, ...]] = {
+    (th.float32, th.device("cpu")): (_TIP_AND_FACTORS_OFFSET, _TIP_AND_FACTORS, _TIP_FROM_PRODUCTS, _PENALTY_WEIGHTS)
 }
 
 
@@ -111,10 +112,10 @@ def _double_pendulum_penalty(next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]
     :return: ``0.01 x_tip^2 + (y_tip - 2)^2 + 1e-3 w1^2 + 5e-3 w2^2``, (N,), and whether the tip is
         above ``y = 1`` (False for a non-finite state), (N,) bool
     """
-    dtype = next_obs.dtype
-    if dtype not in _CONSTANTS:
-        _CONSTANTS[dtype] = tuple(c.to(dtype) for c in _CONSTANTS[th.float32])
-    offset, tip_and_factors, from_products, weights = _CONSTANTS[dtype]
+    key = (next_obs.dtype, next_obs.device)
+    if key not in _CONSTANTS:
+        _CONSTANTS[key] = tuple(c.to(*key) for c in _CONSTANTS[th.float32, th.device("cpu")])
+    offset, tip_and_factors, from_products, weights = _CONSTANTS[key]
     parts = th.addmm(offset, next_obs[:, :8], tip_and_factors)  # (N, 12): affine tip part, left, right factors
     products = parts[:, 4:8] * parts[:, 8:]  # (N, 4): s1 c2, c1 s2, c1 c2, s1 s2
     terms = th.addmm(parts[:, :4], products, from_products)  # (N, 4)

@@ -1,6 +1,7 @@
 import pytest
 import torch as th
 
+from sb3_criticpi2 import planner
 from sb3_criticpi2.planner import PlannerConfig, _mean_columns, imagine_returns, pi2_weights, plan
 
 TARGET = 0.6
@@ -154,6 +155,30 @@ def test_non_finite_scores_never_win_and_never_poison_the_mean(bad):
         result = plan(obs, actor, dynamics, nan_for_negative_actions, value, config, 0.99, th.Generator().manual_seed(0))
         assert th.isfinite(result.action).all() and th.isfinite(result.score).all()
         assert (result.action >= 0).all()
+
+
+@pytest.mark.parametrize("bad", [None, th.nan, th.inf])
+def test_guard_without_reading_scores_plans_the_same(monkeypatch, bad):
+    """Off the CPU the non-finite guard runs on every iteration (no read of the scores): same plans."""
+    actor, dynamics, reward, value = toy_problem()
+
+    def outcome(s, a, s2):
+        r, done = never_ends(reward)(s, a, s2)
+        return (r, done) if bad is None else (th.where(a[:, 0] < 0, th.full_like(r, bad), r), done)
+
+    obs = th.tensor([[0.1], [0.9], [-0.4]])
+    for greedy in (True, False):
+        config = PlannerConfig(n_samples=64, n_iterations=3, horizon=2, greedy=greedy)
+        noise = th.randn(3, 3, 64, 1, 1, generator=th.Generator().manual_seed(3))
+        monkeypatch.setattr(planner, "reads_scores_on_host", lambda device: True)
+        on_host = plan(obs, actor, dynamics, outcome, value, config, 0.99, th.Generator(), noise=noise)
+        monkeypatch.setattr(planner, "reads_scores_on_host", lambda device: False)
+        guarded = plan(obs, actor, dynamics, outcome, value, config, 0.99, th.Generator(), noise=noise)
+        assert th.allclose(guarded.action, on_host.action, atol=1e-6)
+        assert th.allclose(guarded.score, on_host.score, atol=1e-6)
+        assert th.equal(guarded.greedy_switched, on_host.greedy_switched)
+        if bad is not None:
+            assert (guarded.action >= 0).all()
 
 
 def test_sample_decay_scores_the_first_k_m_candidates_of_each_iteration():
