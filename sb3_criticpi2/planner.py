@@ -127,6 +127,11 @@ def reads_scores_on_host(device: th.device) -> bool:
     return device.type == "cpu"
 
 
+def _uncached(function: Callable) -> Callable:
+    """:return: an ``lru_cache``-wrapped function, or the function itself while ``torch.compile`` traces (a graph constant)."""
+    return function.__wrapped__ if th.compiler.is_compiling() else function  # type: ignore[attr-defined]
+
+
 def imagine_returns(
     obs: th.Tensor,
     candidates: th.Tensor,
@@ -175,10 +180,31 @@ def imagine_returns(
     # alive[j] = no termination before step j: rewards up to and including the terminating step count.
     survives = (~terminated).to(obs.dtype).view(horizon, n)  # (H, N)
     alive = th.cat([survives.new_ones(1, n), survives]).cumprod_(dim=0)  # (H+1, N)
-    returns = _discounts(gamma, horizon, obs.dtype, obs.device) @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
+    discounts = _uncached(_discounts)(gamma, horizon, obs.dtype, obs.device)  # (H,)
+    returns = discounts @ (alive[:horizon] * reward.view(horizon, n))  # (N,)
     if value_fn is not None:
         returns.addcmul_(alive[horizon], value_fn(state), value=gamma**horizon)
     return returns.view(batch, n_samples)
+
+
+def draw_noise(
+    config: PlannerConfig, batch: int, act_dim: int, generator: th.Generator | None, dtype: th.dtype, device: th.device
+) -> th.Tensor:
+    """
+    The sampling noise of one plan, as :func:`plan` draws it when given none.
+
+    :param config: planner settings
+    :param batch: envs B
+    :param act_dim: action size A
+    :param generator: the planner's generator
+    :param dtype: dtype of the observations
+    :param device: device of the observations
+    :return: standard normal (uniform on [0, 1) for uniform sampling) noise, (M, B, K, P, A)
+    """
+    n_planned = config.horizon if config.open_loop else 1
+    shape = (config.n_iterations, batch, config.n_samples, n_planned, act_dim)
+    draw = th.rand if config.sampling == "uniform" else th.randn
+    return draw(shape, generator=generator, dtype=dtype, device=device)
 
 
 def plan(
@@ -189,9 +215,10 @@ def plan(
     value_fn: StateFn | None,
     config: PlannerConfig,
     gamma: float,
-    generator: th.Generator,
+    generator: th.Generator | None,
     init_mean: th.Tensor | None = None,
     noise: th.Tensor | None = None,
+    read_scores: bool | None = None,
 ) -> PlanResult:
     """
     Plan the expert action for a batch of observations (Algorithm 1, inner loop).
@@ -205,12 +232,15 @@ def plan(
     :param value_fn: s -> V(s) (used only when ``config.use_critic``)
     :param config: planner settings
     :param gamma: discount
-    :param generator: the planner's own random generator
+    :param generator: the planner's own random generator (unused when ``noise`` is given)
     :param init_mean: starting mean of the sequence, (B, P, act_dim); default: the actor's action
         for the first step (and zeros for the rest of an open-loop sequence)
     :param noise: pre-drawn standard sampling noise, (M, B, K, P, act_dim) (standard normal, or uniform
         on [0, 1) for uniform sampling); iteration ``m`` uses its first ``K_m`` candidates (see
         ``sample_decay``); default: drawn from ``generator``
+    :param read_scores: read a sum of each iteration's scores on the host to skip the non-finite
+        guard when all are finite (the same plans either way); default: on a CPU
+        (:func:`reads_scores_on_host`). A compiled planner runs the guard always
     :return: expert actions and statistics
     """
     batch = obs.shape[0]
@@ -225,14 +255,13 @@ def plan(
         mean = init_mean.clone()
     act_dim = mean.shape[-1]
     value = value_fn if config.use_critic else None
-    on_host = reads_scores_on_host(obs.device)
+    on_host = reads_scores_on_host(obs.device) if read_scores is None else read_scores
 
     scores_seen, actions_seen = [], []  # per iteration: (B, K_m) scores and (B, K_m, A) first actions
     std = config.init_std
     shape = (config.n_iterations, batch, n_samples, n_planned, act_dim)
     if noise is None:
-        draw = th.rand if config.sampling == "uniform" else th.randn
-        noise = draw(shape, generator=generator, dtype=obs.dtype, device=obs.device)  # (M, B, K, P, A)
+        noise = draw_noise(config, batch, act_dim, generator, obs.dtype, obs.device)  # (M, B, K, P, A)
     elif noise.shape != shape:
         raise ValueError(f"noise must have shape {shape} (M, B, K, P, A), got {tuple(noise.shape)}")
     else:
@@ -281,7 +310,7 @@ def plan(
         if config.sampling == "uniform":  # no mean candidate: every pick counts as a switch
             switched = th.ones_like(best_score)
         else:
-            switched = 1.0 - _mean_columns(samples_per_iteration, obs.dtype, obs.device)[best]
+            switched = 1.0 - _uncached(_mean_columns)(samples_per_iteration, obs.dtype, obs.device)[best]
         return PlanResult(best_action, best_score, switched)
     weighted_score = (weights * returns).sum(dim=1)  # (B,) the last iteration's
     return PlanResult(mean[:, 0], weighted_score, th.zeros(batch, dtype=obs.dtype, device=obs.device))

@@ -11,8 +11,15 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_criticpi2.planner import PlannerConfig, PlanResult, plan
-from sb3_criticpi2.planning_networks import PlanningNetworks, amx_available, check_bf16_supported, flush_denormals
+from sb3_criticpi2.compiled_planner import CompiledPlanner
+from sb3_criticpi2.planner import PlannerConfig, PlanResult, draw_noise, plan
+from sb3_criticpi2.planning_networks import (
+    BF16_MIN_SAMPLES,
+    PlanningNetworks,
+    amx_available,
+    check_bf16_supported,
+    flush_denormals,
+)
 from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
 
 
@@ -321,6 +328,10 @@ class CriticPI2Policy(BasePolicy):
         more envs are planned in one call; smaller batches (one env), the first and output layers and
         training stay float32. None: where the networks are on a CPU with AMX tiles (a 256-wide layer
         on 256 samples runs 2.8x faster), else False. True needs torch >= 2.9 and the CPU
+    :param compile_planner: plan through ``torch.compile`` (:mod:`sb3_criticpi2.compiled_planner`):
+        one env's plan in 0.6x the time on a CPU, after seconds of compilation at the first plan of
+        each batch size; batches that take bfloat16 inputs (``bf16_planning``) stay eager. Where
+        compilation fails, the eager planner serves (logged once)
     :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer arguments besides the learning rate
@@ -341,6 +352,7 @@ class CriticPI2Policy(BasePolicy):
         outcome_fn: OutcomeFn | None = None,
         plan_in_predict: bool = True,
         bf16_planning: bool | None = None,
+        compile_planner: bool = False,
         planner_seed: int = 0,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -365,6 +377,10 @@ class CriticPI2Policy(BasePolicy):
         self.outcome_fn = outcome_fn
         self.plan_in_predict = plan_in_predict
         self.bf16_planning = bf16_planning  # checked by the setter
+        if not isinstance(compile_planner, (bool, np.bool_)):
+            raise ValueError(f"compile_planner must be True or False, got {compile_planner!r}")
+        self.compile_planner = bool(compile_planner)
+        self._compiled_planner: CompiledPlanner | None = None
         # On the networks' device (torch.randn refuses a generator of another device): see :attr:`generator`.
         self._generator = th.Generator()
         self._eval_generator = th.Generator()
@@ -441,6 +457,7 @@ class CriticPI2Policy(BasePolicy):
                 outcome_fn=self.outcome_fn,
                 plan_in_predict=self.plan_in_predict,
                 bf16_planning=self.bf16_planning,
+                compile_planner=self.compile_planner,
                 planner_seed=self.planner_seed,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
@@ -548,10 +565,15 @@ class CriticPI2Policy(BasePolicy):
         versions = (self.bf16_planning, self._optimizer_steps, *((t.data_ptr(), t._version) for t in self._planning_tensors))
         if self._planning_cache is None or self._planning_cache[0] != versions:
             self.check_device()
-            on_cpu = self.device.type == "cpu"
-            bf16 = (on_cpu and amx_available()) if self.bf16_planning is None else self.bf16_planning
+            bf16 = self._bf16_resolved()
             self._planning_cache = (versions, PlanningNetworks(self.dynamics, self.actor, self.critic, bf16=bf16))
         return self._planning_cache[1]
+
+    def _bf16_resolved(self) -> bool:
+        """:return: whether the planning networks take bfloat16 inputs (``bf16_planning``, None resolved)."""
+        if self.bf16_planning is None:
+            return self.device.type == "cpu" and amx_available()
+        return self.bf16_planning
 
     def check_device(self) -> None:
         """:raises ValueError: where a setting does not work on the networks' device."""
@@ -575,18 +597,20 @@ class CriticPI2Policy(BasePolicy):
         else:
             generator = self.generator
         flush = flush_denormals() if obs.device.type == "cpu" else contextlib.nullcontext()
+        obs = obs.float()
+        config = self.planner_config
+        noise = None
         with th.inference_mode(), flush:
+            # Batches whose hidden GEMMs take bfloat16 inputs plan eagerly: 16 envs ran 1.3x slower compiled (float32).
+            if self.compile_planner and not (self._bf16_resolved() and obs.shape[0] * config.n_samples >= BF16_MIN_SAMPLES):
+                if self._compiled_planner is None:
+                    self._compiled_planner = CompiledPlanner(self.device)
+                noise = draw_noise(config, obs.shape[0], self.action_centre.shape[0], generator, obs.dtype, obs.device)
+                result = self._compiled_planner(self, obs, noise)
+                if result is not None:
+                    return result
             nets = self.planning_networks()
-            return plan(
-                obs.float(),
-                nets.actor,
-                nets.dynamics,
-                self.outcome,
-                nets.value,
-                self.planner_config,
-                self.gamma,
-                generator,
-            )
+            return plan(obs, nets.actor, nets.dynamics, self.outcome, nets.value, config, self.gamma, generator, noise=noise)
 
     def set_training_mode(self, mode: bool) -> None:
         """

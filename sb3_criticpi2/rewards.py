@@ -114,7 +114,7 @@ def _double_pendulum_penalty(next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]
     """
     key = (next_obs.dtype, next_obs.device)
     if key not in _CONSTANTS:
-        _CONSTANTS[key] = tuple(c.to(*key) for c in _CONSTANTS[th.float32, th.device("cpu")])
+        _CONSTANTS[key] = tuple(c.to(device=key[1], dtype=key[0]) for c in _CONSTANTS[th.float32, th.device("cpu")])
     offset, tip_and_factors, from_products, weights = _CONSTANTS[key]
     parts = th.addmm(offset, next_obs[:, :8], tip_and_factors)  # (N, 12): affine tip part, left, right factors
     products = parts[:, 4:8] * parts[:, 8:]  # (N, 4): s1 c2, c1 s2, c1 c2, s1 s2

@@ -1,7 +1,6 @@
 import pytest
 import torch as th
 
-from sb3_criticpi2 import planner
 from sb3_criticpi2.planner import PlannerConfig, _mean_columns, imagine_returns, pi2_weights, plan
 
 TARGET = 0.6
@@ -158,7 +157,7 @@ def test_non_finite_scores_never_win_and_never_poison_the_mean(bad):
 
 
 @pytest.mark.parametrize("bad", [None, th.nan, th.inf])
-def test_guard_without_reading_scores_plans_the_same(monkeypatch, bad):
+def test_guard_without_reading_scores_plans_the_same(bad):
     """Off the CPU the non-finite guard runs on every iteration (no read of the scores): same plans."""
     actor, dynamics, reward, value = toy_problem()
 
@@ -170,10 +169,8 @@ def test_guard_without_reading_scores_plans_the_same(monkeypatch, bad):
     for greedy in (True, False):
         config = PlannerConfig(n_samples=64, n_iterations=3, horizon=2, greedy=greedy)
         noise = th.randn(3, 3, 64, 1, 1, generator=th.Generator().manual_seed(3))
-        monkeypatch.setattr(planner, "reads_scores_on_host", lambda device: True)
-        on_host = plan(obs, actor, dynamics, outcome, value, config, 0.99, th.Generator(), noise=noise)
-        monkeypatch.setattr(planner, "reads_scores_on_host", lambda device: False)
-        guarded = plan(obs, actor, dynamics, outcome, value, config, 0.99, th.Generator(), noise=noise)
+        on_host = plan(obs, actor, dynamics, outcome, value, config, 0.99, None, noise=noise, read_scores=True)
+        guarded = plan(obs, actor, dynamics, outcome, value, config, 0.99, None, noise=noise, read_scores=False)
         assert th.allclose(guarded.action, on_host.action, atol=1e-6)
         assert th.allclose(guarded.score, on_host.score, atol=1e-6)
         assert th.equal(guarded.greedy_switched, on_host.greedy_switched)

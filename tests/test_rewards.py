@@ -44,3 +44,8 @@ def test_known_reward_and_termination_match_the_env(env_id):
     fused_reward, fused_term = task.outcome(*t)
     np.testing.assert_allclose(fused_reward.numpy(), pred_reward, atol=1e-5)
     np.testing.assert_array_equal(fused_term.numpy(), pred_term)
+    # In float64 too (the functions keep a copy of their constants per dtype and device).
+    reward64, term64 = task.outcome(*(x.double() for x in t))
+    assert reward64.dtype == th.float64
+    np.testing.assert_allclose(reward64.numpy(), pred_reward, atol=1e-4)
+    np.testing.assert_array_equal(term64.numpy(), pred_term)
