@@ -7,8 +7,8 @@ with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and i
 rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in
 one batched call (ms per env step), and with 16 envs again with float32 planning networks
 (``bf16_planning=False``; the default rounds the inputs of the hidden GEMMs of batches of 128
-samples or more to bfloat16 where the CPU has AMX), and the compiled planner (``compile_planner=True``,
-float32) with 1, 4 and 16 envs, after a first call per batch size that compiles it. Networks are
+samples or more to bfloat16 where the CPU has AMX), and the compiled planner (``compile_planner=True``)
+with 1, 4, 8 and 16 envs (and 16 in float32), after a first call per batch size that compiles it. Networks are
 untrained. Critic PI2's five trained IDP models of docs/results.md planned within 5 % of them, but
 weights that drive SiLU into denormal floats cost more (MPC's trained model: 111-117 ms against
 ~42). The table also gives each planner's multiply-accumulates per env step (the FLOP floor).
@@ -84,22 +84,25 @@ def main() -> None:
         "ddpg": DDPG("MlpPolicy", env_id, seed=0),
     }
     fp32 = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(bf16_planning=False))
-    # compile_planner=True: the same weights; float32 (batches that take bfloat16 inputs stay eager).
-    compiled = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(compile_planner=True, bf16_planning=False))
-    compiled.policy.load_state_dict(models["criticpi2"].policy.state_dict())
+    # compile_planner=True with the same weights: as a user gets it (wide bfloat16 batches stay eager), and in float32.
+    compiled = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(compile_planner=True))
+    compiled_fp32 = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(compile_planner=True, bf16_planning=False))
     first_call_s = {}
-    for n in (1, 4, 16):  # compile each batch size before timing; its first call is the compilation
-        start = time.perf_counter()
-        compiled.predict(obs[:n], deterministic=False)
-        first_call_s[n] = time.perf_counter() - start
-    if compiled.policy._compiled_planner.failure is not None:
-        raise SystemExit(f"compile_planner failed here: {compiled.policy._compiled_planner.failure}")
+    for model, sizes in ((compiled, (1, 4, 8)), (compiled_fp32, (16,))):
+        model.policy.load_state_dict(models["criticpi2"].policy.state_dict())
+        for n in sizes:  # compile each batch size before timing; its first call is the compilation
+            start = time.perf_counter()
+            model.predict(obs[:n], deterministic=False)
+            first_call_s[n] = time.perf_counter() - start
+        if model.policy._compiled_planner.failure is not None:
+            raise SystemExit(f"compile_planner failed here: {model.policy._compiled_planner.failure}")
     models["criticpi2_compiled"] = compiled
     slow = {"pi2_h50", "mpc_h50_k1000"}
     times: dict[str, list[float]] = {name: [] for name in models}
-    batched = {f"criticpi2_{n}envs_per_env": (models["criticpi2"], n) for n in (1, 4, 16)}
+    batched = {f"criticpi2_{n}envs_per_env": (models["criticpi2"], n) for n in (1, 4, 8, 16)}
     batched["criticpi2_16envs_fp32_per_env"] = (fp32, 16)
-    batched.update({f"criticpi2_compiled_{n}envs_per_env": (compiled, n) for n in (4, 16)})
+    batched.update({f"criticpi2_compiled_{n}envs_per_env": (compiled, n) for n in (4, 8, 16)})
+    batched["criticpi2_compiled_16envs_fp32_per_env"] = (compiled_fp32, 16)
     times.update({name: [] for name in batched})
     # Rounds of blocks: each variant runs ``--block`` consecutive calls per round (the first one
     # untimed, it pays for the caches the other variants evicted); PI2 and MPC every tenth round.

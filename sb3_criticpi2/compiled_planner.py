@@ -30,6 +30,12 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
+# Where the eager planner would round GEMM inputs to bfloat16 (``bf16_planning``), batches of more than
+# this many first-iteration candidates plan eagerly: on InvertedDoublePendulum-v5 (one core, AMX,
+# 2026-12-16) 4 envs (128 candidates) planned in 0.627 ms per env compiled (float32) against 0.749 eager
+# (bfloat16), 16 envs (512) in 0.486 against 0.386.
+COMPILED_MAX_BF16_SAMPLES = 128
+
 
 def _plan_with_modules(policy: "CriticPI2Policy", obs: th.Tensor, noise: th.Tensor) -> PlanResult:
     """

@@ -11,10 +11,9 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_criticpi2.compiled_planner import CompiledPlanner
+from sb3_criticpi2.compiled_planner import COMPILED_MAX_BF16_SAMPLES, CompiledPlanner
 from sb3_criticpi2.planner import PlannerConfig, PlanResult, draw_noise, plan
 from sb3_criticpi2.planning_networks import (
-    BF16_MIN_SAMPLES,
     PlanningNetworks,
     amx_available,
     check_bf16_supported,
@@ -330,8 +329,9 @@ class CriticPI2Policy(BasePolicy):
         on 256 samples runs 2.8x faster), else False. True needs torch >= 2.9 and the CPU
     :param compile_planner: plan through ``torch.compile`` (:mod:`sb3_criticpi2.compiled_planner`):
         one env's plan in 0.6x the time on a CPU, after seconds of compilation at the first plan of
-        each batch size; batches that take bfloat16 inputs (``bf16_planning``) stay eager. Where
-        compilation fails, the eager planner serves (logged once)
+        each batch size; batches of more than 128 first-iteration candidates (4 envs at K = 32) that
+        take bfloat16 inputs (``bf16_planning``) stay eager, where they are faster. Where compilation
+        fails, the eager planner serves (logged once)
     :param planner_seed: seed of the planner's generators (see :meth:`seed`)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer arguments besides the learning rate
@@ -601,8 +601,9 @@ class CriticPI2Policy(BasePolicy):
         config = self.planner_config
         noise = None
         with th.inference_mode(), flush:
-            # Batches whose hidden GEMMs take bfloat16 inputs plan eagerly: 16 envs ran 1.3x slower compiled (float32).
-            if self.compile_planner and not (self._bf16_resolved() and obs.shape[0] * config.n_samples >= BF16_MIN_SAMPLES):
+            # Wide batches whose hidden GEMMs take bfloat16 inputs plan eagerly (see COMPILED_MAX_BF16_SAMPLES).
+            wide = obs.shape[0] * config.n_samples > COMPILED_MAX_BF16_SAMPLES
+            if self.compile_planner and not (wide and self._bf16_resolved()):
                 if self._compiled_planner is None:
                     self._compiled_planner = CompiledPlanner(self.device)
                 noise = draw_noise(config, obs.shape[0], self.action_centre.shape[0], generator, obs.dtype, obs.device)
