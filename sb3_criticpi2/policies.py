@@ -1,6 +1,8 @@
 """Networks of Critic PI2 and the policy that holds them and plans with them."""
 
 import contextlib
+import hashlib
+import logging
 from typing import Any
 
 import numpy as np
@@ -20,6 +22,8 @@ from sb3_criticpi2.planning_networks import (
     flush_denormals,
 )
 from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
+
+logger = logging.getLogger(__name__)
 
 
 def mlp(in_dim: int, out_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> nn.Sequential:
@@ -497,8 +501,10 @@ class CriticPI2Policy(BasePolicy):
         """
         Restore the running generator from :meth:`th.Generator.get_state`, saved on any device.
 
+        A state of a kind of generator this machine cannot make (a CUDA one without CUDA) seeds the
+        generator instead, with a logged warning.
+
         :param state: the saved state (a CPU byte tensor)
-        :raises ValueError: if the state belongs to no generator this machine can make
         """
         generator = self.generator
         try:
@@ -519,7 +525,16 @@ class CriticPI2Policy(BasePolicy):
             self._generator = other
             _ = self.generator
             return
-        raise ValueError(f"the saved planner generator state ({state.numel()} bytes) fits no generator of this machine")
+        # A CUDA generator's state on a machine without CUDA: the stream cannot continue here. The
+        # generator is seeded from the state instead (the same state always gives the same stream).
+        seed = int.from_bytes(hashlib.sha256(state.cpu().numpy().tobytes()).digest()[:8], "little") >> 1
+        generator.manual_seed(seed)
+        logger.warning(
+            "The saved planner generator state (%d bytes) fits no generator this machine can make (a CUDA "
+            "generator without CUDA?): the running planner noise is seeded from it instead, so continued "
+            "training draws other noise than on the saving machine (deterministic predictions are unchanged)",
+            state.numel(),
+        )
 
     def _eval_generator_for(self, device: th.device) -> th.Generator:
         """:return: the generator ``deterministic=True`` restarts from the seed, on ``device``."""

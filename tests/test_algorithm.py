@@ -311,6 +311,24 @@ def test_unseeded_model_keeps_its_planner_seed_through_save_load(tmp_path):
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
 
 
+def test_a_generator_state_of_another_device_kind_is_seeded_from(caplog):
+    """A model saved on a GPU (a 16-byte CUDA generator state) loads on a machine without one."""
+    cuda_state = th.arange(16, dtype=th.uint8)  # the size of a CUDA generator's get_state()
+    models = [make_model(seed=0), make_model(seed=0)]
+    obs = np.stack([models[0].observation_space.sample() for _ in range(3)])
+    expected = models[0].predict(obs, deterministic=True)[0]
+    with caplog.at_level("WARNING", logger="sb3_criticpi2.policies"):
+        for model in models:
+            model.policy.set_generator_state(cuda_state)  # what load does with the saved state
+    assert sum("fits no generator" in r.getMessage() for r in caplog.records) == 2
+    # Seeded from the state: the same stream on every load, not the seed's own; deterministic actions unchanged.
+    draws = [th.randn(4, generator=m.policy.generator) for m in models]
+    assert th.equal(draws[0], draws[1]) and not th.equal(draws[0], th.randn(4, generator=th.Generator().manual_seed(0)))
+    np.testing.assert_array_equal(models[0].predict(obs, deterministic=True)[0], expected)
+    with pytest.raises(RuntimeError):  # the CPU generator itself refuses such a state
+        th.Generator().set_state(cuda_state)
+
+
 def test_baselines_are_planner_configurations_with_their_own_run_names(tmp_path):
     pi2 = PI2("MlpPolicy", "InvertedPendulum-v5", seed=0, tensorboard_log=str(tmp_path), **{**FAST, "horizon": 5})
     config = pi2.policy.planner_config
