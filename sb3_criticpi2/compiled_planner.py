@@ -70,6 +70,7 @@ class CompiledPlanner:
     """
 
     def __init__(self, device: th.device):
+        self.device = device
         options = {"cpp_wrapper": True} if device.type == "cpu" else None
         self._compiled = th.compile(_plan_with_modules, dynamic=False, fullgraph=True, options=options)
         self.failure: str | None = None  # why compiling failed; the eager planner serves from then on

@@ -619,8 +619,8 @@ class CriticPI2Policy(BasePolicy):
             # Wide batches whose hidden GEMMs take bfloat16 inputs plan eagerly (see COMPILED_MAX_BF16_SAMPLES).
             wide = obs.shape[0] * config.n_samples > COMPILED_MAX_BF16_SAMPLES
             if self.compile_planner and not (wide and self._bf16_resolved()):
-                if self._compiled_planner is None:
-                    self._compiled_planner = CompiledPlanner(self.device)
+                if self._compiled_planner is None or self._compiled_planner.device != obs.device:
+                    self._compiled_planner = CompiledPlanner(obs.device)
                 noise = draw_noise(config, obs.shape[0], self.action_centre.shape[0], generator, obs.dtype, obs.device)
                 result = self._compiled_planner(self, obs, noise)
                 if result is not None:
