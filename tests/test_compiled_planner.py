@@ -1,6 +1,7 @@
 """The compiled planner (``compile_planner=True``): the eager planner's actions, no rebuild per weight update, the fallback."""
 
 import copy
+import functools
 import logging
 import shutil
 
@@ -15,9 +16,20 @@ from sb3_criticpi2 import MPC, PI2, CriticPI2
 from sb3_criticpi2.compiled_planner import CompiledPlanner
 from sb3_criticpi2.planner import draw_noise, plan
 
-needs_compiler = pytest.mark.skipif(
-    not any(shutil.which(cxx) for cxx in ("g++", "clang++", "c++")), reason="torch.compile needs a C++ compiler on a CPU"
-)
+
+@functools.cache
+def compile_failure() -> str | None:
+    """:return: why inductor cannot compile here (with the compiled planner's options), or None."""
+    if not any(shutil.which(cxx) for cxx in ("g++", "clang++", "c++")):
+        return "no C++ compiler"
+    try:
+        th.compile(lambda x: th.nn.functional.silu(x @ x).sum(), options={"cpp_wrapper": True})(th.ones(4, 4))
+    except Exception as error:  # the environment cannot build inductor's C++ (headers, toolchain)
+        return f"{type(error).__name__}: {error}"
+    return None
+
+
+needs_compiler = pytest.mark.skipif("compile_failure() is not None", reason="inductor cannot compile C++ here")
 IDP = "InvertedDoublePendulum-v5"
 
 
