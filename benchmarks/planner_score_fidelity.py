@@ -12,7 +12,8 @@ planner's first-iteration candidates are drawn as the planner draws them (the ac
   continuation, discounted, in place of ``V``).
 
 The same candidates are also scored at other horizons (``--horizons``), with the critic, with the
-target critic, and without a bootstrap, which says what a longer or critic-free plan could rank.
+target critic, without a bootstrap, and with lambda-returns that read the critic at every imagined
+state (``--lambdas``), which says what a longer, critic-free or lambda-return plan could rank.
 
 Per state, the Spearman correlation between planner and true scores says whether the planner can
 rank its candidates at all; the same correlation of each part (reward sum and bootstrap) says which
@@ -43,6 +44,32 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     if rx.std() == 0 or ry.std() == 0 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return float("nan")
     return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def lambda_scores(obs: th.Tensor, first: th.Tensor, policy, horizon: int, gamma: float, lam: float) -> np.ndarray:
+    """
+    Candidates scored with the lambda-return of the imagined trajectory: the n-step scores
+    ``G_j = sum_{i<j} gamma^i r_i + gamma^j V(s_j)`` of every ``j = 1..H``, weighted
+    ``(1 - lam) lam^(j-1)`` and ``lam^(H-1)`` for ``j = H``, so the critic is read at every imagined state.
+
+    :param obs: (1, obs_dim)
+    :param first: first actions, (K, A)
+    :return: scores, (K,)
+    """
+    state = obs.expand(first.shape[0], -1)
+    discount, alive, reward_sum = 1.0, th.ones(first.shape[0]), th.zeros(first.shape[0])
+    weights = [(1 - lam) * lam ** (j - 1) for j in range(1, horizon)] + [lam ** (horizon - 1)]
+    total = th.zeros(first.shape[0])
+    for j in range(horizon):
+        action = first if j == 0 else policy.actor(state)
+        next_state = policy.dynamics(state, action)
+        reward, terminated = policy.outcome(state, action, next_state)
+        reward_sum = reward_sum + discount * alive * reward
+        alive = alive * (~terminated).float()
+        discount *= gamma
+        total = total + weights[j] * (reward_sum + discount * alive * policy.critic.bounded(next_state))
+        state = next_state
+    return total.numpy()
 
 
 def true_scores(
@@ -94,6 +121,7 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=50, help="env steps between scored states")
     parser.add_argument("--tail", type=int, default=200, help="actor steps after the horizon for the true continuation")
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 3, 10, 20], help="planner horizons to rank with too")
+    parser.add_argument("--lambdas", type=float, nargs="*", default=[0.5, 0.9], help="lambda-return scores to rank with too")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", default=None)
     args = parser.parse_args()
@@ -130,6 +158,10 @@ def main() -> None:
                         ):
                             score = imagine_returns(*args_, value, horizon, model.gamma)[0].numpy()
                             variants[f"H{horizon}_{name}"] = score
+                        for lam in args.lambdas:
+                            variants[f"H{horizon}_lambda{lam}"] = lambda_scores(
+                                obs_t, first, policy, horizon, model.gamma, lam
+                            )
                 true_rewards, true_continuation = true_scores(
                     args.env, snapshot, first.numpy(), model, config.horizon, args.tail
                 )
