@@ -6,7 +6,7 @@ import pytest
 import torch as th
 
 from sb3_criticpi2 import MPC, PI2, CriticPI2
-from sb3_criticpi2.planner import plan
+from sb3_criticpi2.planner import draw_noise, plan
 
 pytestmark = pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA device")
 
@@ -41,9 +41,7 @@ def test_cuda_plans_match_cpu_plans(algo, n_envs):
     env = gym.make("InvertedDoublePendulum-v5")
     obs = th.as_tensor(np.stack([env.reset(seed=i)[0] for i in range(n_envs)]), dtype=th.float32)
     config = cpu.policy.planner_config
-    n_planned = config.horizon if config.open_loop else 1
-    draw = th.rand if config.sampling == "uniform" else th.randn
-    noise = draw(config.n_iterations, n_envs, config.n_samples, n_planned, 1, generator=th.Generator().manual_seed(0))
+    noise = draw_noise(config, n_envs, 1, th.Generator().manual_seed(0), th.float32, th.device("cpu"))
     results = []
     for model, device in ((cpu, "cpu"), (gpu, "cuda")):
         policy = model.policy
