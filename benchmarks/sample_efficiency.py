@@ -1,35 +1,32 @@
 """
-Sample efficiency of Critic PI2: seeds x envs, deterministic evaluation at fixed env steps, steps-to-threshold table.
+Sample efficiency of Critic PI2 on the paper's pendulums: the first evaluation step at the threshold, per seed.
+
+A thin front for the suite harness: it runs ``python -m sb3_criticpi2.benchmark --suite`` (one
+process per run, the suite's budget and evaluation interval per env: every 250 steps on
+InvertedPendulum-v5 to 10,000, every 500 on InvertedDoublePendulum-v5 to 20,000, 5 deterministic
+episodes on 5 envs in one batched call, each evaluation after the update that follows its step) into
+a log folder, then reads the runs' ``evaluations.npz`` and prints the steps to 1000 / 9,300.
 
 Example::
 
     python benchmarks/sample_efficiency.py --envs InvertedPendulum-v5 --seeds 0 1 2 3 4 --n-jobs 2 \
-        --output benchmarks/results/sample_efficiency_ip.json
+        -f logs/sample_efficiency --output benchmarks/results/sample_efficiency_ip.json
 
-Each run is a separate process with ``torch.set_num_threads(1)``. Hyperparameters come from
-the package's ``hyperparams/criticpi2.yml`` (the env's entry), overridable with ``--params key:value``; schedules
-are written as in rl-zoo3 (``learning_rate: lin_0.001``, ``exploration_noise: lin_0.5``). Every run
-is one ``learn(n_timesteps)`` call, as a user runs it (so schedules see the whole run); the model is
-evaluated after the update that follows each evaluation step, and a ``--max-steps`` cut stops the
-run there.
+Hyperparameters come from the package's ``hyperparams/criticpi2.yml`` (the env's entry) or
+``--conf-dir``, overridable with ``--params key:value``; schedules are written as in rl-zoo3
+(``learning_rate: lin_0.001``, ``exploration_noise: lin_0.5``). ``--max-steps`` ends every run
+earlier. The harness resumes: finished runs in the log folder are read, not rerun, whatever settings
+they ran with, so give every setting a log folder of its own.
 """
 
 import argparse
 import ast
-import multiprocessing as mp
-import os
-import time
 
 import numpy as np
 
 from sb3_criticpi2.provenance import write_results
 
 THRESHOLDS = {"InvertedPendulum-v5": 1000.0, "InvertedDoublePendulum-v5": 9300.0}
-# Evaluation points: dense where the bars are, sparse later (an evaluation of 5 full episodes plans 5,000 steps).
-SCHEDULES = {
-    "InvertedPendulum-v5": [250, 500, 750, 1000, 1250, 1500, 1750, 2000, 3000, 5000, 10_000],
-    "InvertedDoublePendulum-v5": [500, 1000, 1500, 2000, 2500, 3000, 3500, 4000, 4500, 5000, 10_000, 15_000, 20_000],
-}
 
 
 def load_hyperparams(env_id: str, overrides: dict) -> tuple[dict, int]:
@@ -67,51 +64,38 @@ def parse_overrides(items: list[str]) -> dict:
     return overrides
 
 
-def run_one(job: tuple[str, int, list[int], dict, int]) -> dict:
-    env_id, seed, schedule, overrides, n_eval_episodes = job
-    import gymnasium as gym
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.evaluation import evaluate_policy
+def zoo_params(overrides: dict) -> list[str]:
+    """:return: ``overrides`` as the zoo's ``-params`` values (which it reads with ``eval``)"""
+    return [f"{key}:{value!r}" for key, value in overrides.items()]
 
-    from sb3_criticpi2 import CriticPI2
 
-    torch.set_num_threads(1)
-    params, n_timesteps = load_hyperparams(env_id, overrides)
-    if schedule[-1] > n_timesteps:
-        raise SystemExit(f"{env_id}: evaluation at {schedule[-1]} steps after the run's n_timesteps {n_timesteps}")
-    env = gym.make(env_id)
-    # One env per evaluation episode: the planner plans them all in one batched call.
-    eval_env = make_vec_env(env_id, n_envs=n_eval_episodes, seed=10_000 + seed)
-    model = CriticPI2("MlpPolicy", env, seed=seed, **params)
-    returns, times, steps = [], [], []
-    start = time.perf_counter()
+def collect_results(folder: str, algo: str, envs: list[str], seeds: list[int]) -> list[dict]:
+    """
+    :param folder: the harness's log folder
+    :param algo: algorithm name
+    :param envs: env ids
+    :param seeds: seeds
+    :return: one record per finished (env, seed): evaluation steps and mean returns
+    """
+    from sb3_criticpi2.benchmark import Run, finished_runs
+    from sb3_criticpi2.report import load_curve
 
-    def evaluate() -> None:
-        mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=n_eval_episodes, deterministic=True)
-        steps.append(model.num_timesteps)  # the evaluation step unless train_freq does not divide it
-        returns.append(float(mean))
-        times.append(time.perf_counter() - start)
-        print(f"{env_id} seed {seed} step {steps[-1]}: {mean:.1f} ({times[-1]:.0f}s)", flush=True)
-
-    class Evaluation(BaseCallback):
-        """Evaluates at a rollout's start, so after the update of the steps before it; stops after the last."""
-
-        def _on_rollout_start(self) -> None:
-            if len(returns) < len(schedule) and self.num_timesteps >= schedule[len(returns)]:
-                evaluate()
-
-        def _on_step(self) -> bool:
-            return len(returns) < len(schedule)
-
-    model.learn(n_timesteps, callback=Evaluation())
-    if len(returns) < len(schedule):  # the last evaluation step is n_timesteps: after the final update
-        evaluate()
-    return {"env": env_id, "seed": seed, "steps": steps, "returns": returns, "wall_s": times}
+    done = finished_runs(folder)
+    results = []
+    for env_id in envs:
+        for seed in seeds:
+            record = done.get(Run(algo, env_id, seed))
+            if record is None:
+                raise SystemExit(f"{folder}: no finished {algo} run of {env_id} seed {seed}")
+            steps, returns = load_curve(record)
+            results.append(
+                {"env": env_id, "seed": seed, "steps": steps.tolist(), "returns": returns.tolist(), "run": str(record.path)}
+            )
+    return results
 
 
 def steps_to(result: dict, threshold: float) -> int | None:
+    """:return: the first evaluation step whose mean return reaches ``threshold``, or None"""
     for step, ret in zip(result["steps"], result["returns"], strict=True):
         if ret >= threshold:
             return step
@@ -119,6 +103,7 @@ def steps_to(result: dict, threshold: float) -> int | None:
 
 
 def table(results: list[dict]) -> str:
+    """:return: a markdown table of every run's first step at the threshold and its returns"""
     lines = ["| env | seed | first step >= threshold | return at last step | returns |", "|---|---|---|---|---|"]
     for r in sorted(results, key=lambda r: (r["env"], r["seed"])):
         hit = steps_to(r, THRESHOLDS.get(r["env"], np.inf))
@@ -131,26 +116,32 @@ def table(results: list[dict]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=list(SCHEDULES))
+    parser.add_argument("--envs", nargs="+", default=list(THRESHOLDS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--n-jobs", type=int, default=2)
-    parser.add_argument("--n-eval-episodes", type=int, default=5)
-    parser.add_argument("--max-steps", type=int, default=None, help="cut every schedule at this many env steps")
+    parser.add_argument("--algo", default="criticpi2", help="algorithm name (an ablation, for instance)")
+    parser.add_argument("-f", "--log-folder", default="logs/sample_efficiency", help="the harness's log folder")
+    parser.add_argument("--conf-dir", default=None, help="folder of <algo>.yml files (default: the package's)")
+    parser.add_argument("--max-steps", type=int, default=None, help="end every run at this many env steps")
     parser.add_argument("--params", nargs="*", default=[], help="hyperparameter overrides, key:value")
     parser.add_argument("--output", type=str, default=None, help="write the results as JSON here")
     args = parser.parse_args()
 
+    from sb3_criticpi2 import benchmark
+
     overrides = parse_overrides(args.params)
     for env_id in args.envs:
-        if env_id not in SCHEDULES:
-            raise SystemExit(f"Unknown env {env_id!r}; choose from {sorted(SCHEDULES)}")
-    jobs = []
-    for env_id in args.envs:
-        schedule = [s for s in SCHEDULES[env_id] if args.max_steps is None or s <= args.max_steps]
-        jobs += [(env_id, seed, schedule, overrides, args.n_eval_episodes) for seed in args.seeds]
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    with mp.get_context("spawn").Pool(args.n_jobs) as pool:
-        results = pool.map(run_one, jobs, chunksize=1)
+        if env_id not in THRESHOLDS:
+            raise SystemExit(f"Unknown env {env_id!r}; choose from {sorted(THRESHOLDS)}")
+    if args.max_steps is not None and args.max_steps <= 0:
+        raise SystemExit(f"--max-steps must be positive, got {args.max_steps}")
+    argv = ["--suite", "--algos", args.algo, "--envs", *args.envs, "--seeds", *map(str, args.seeds)]
+    argv += ["--n-jobs", str(args.n_jobs), "-f", args.log_folder]
+    argv += ["--conf-dir", args.conf_dir] if args.conf_dir else []
+    argv += ["-n", str(args.max_steps)] if args.max_steps else []
+    argv += ["-params", *zoo_params(overrides)] if overrides else []
+    benchmark.main(argv)
+    results = collect_results(args.log_folder, args.algo, args.envs, args.seeds)
     print(table(results))
     for env_id in args.envs:
         hits = [steps_to(r, THRESHOLDS[env_id]) for r in results if r["env"] == env_id]
@@ -159,7 +150,7 @@ def main() -> None:
             f"{sum(h is not None for h in hits)}/{len(hits)} seeds at {hits}"
         )
     if args.output:
-        write_results(args.output, {"overrides": overrides, "results": results})
+        write_results(args.output, {"algo": args.algo, "overrides": overrides, "results": results})
 
 
 if __name__ == "__main__":

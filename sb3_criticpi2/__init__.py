@@ -2,7 +2,7 @@
 
 from sb3_criticpi2.baselines import MPC, PI2
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
-from sb3_criticpi2.callbacks import RolloutCheckpointCallback
+from sb3_criticpi2.callbacks import RolloutCheckpointCallback, RolloutEvalCallback
 from sb3_criticpi2.criticpi2 import CriticPI2
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy
@@ -21,6 +21,7 @@ __all__ = [
     "MlpPolicy",
     "PlannerConfig",
     "RolloutCheckpointCallback",
+    "RolloutEvalCallback",
     "__version__",
     "register_task",
 ]

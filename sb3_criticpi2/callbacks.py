@@ -1,6 +1,6 @@
-"""A checkpoint callback whose checkpoints resume exactly."""
+"""Checkpoint and evaluation callbacks that act at the start of a rollout, after the update before it."""
 
-from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 
 
 class RolloutCheckpointCallback(CheckpointCallback):
@@ -58,3 +58,47 @@ class RolloutCheckpointCallback(CheckpointCallback):
             vec_normalize.save(vec_normalize_path)
             if self.verbose >= 2:
                 print(f"Saving model VecNormalize to {vec_normalize_path}")
+
+
+class RolloutEvalCallback(EvalCallback):
+    """
+    SB3's :class:`~stable_baselines3.common.callbacks.EvalCallback`, evaluating at the start of a
+    rollout (after the update of the steps before it) and once more at the end of training when an
+    evaluation is still due.
+
+    An off-policy algorithm calls ``on_step`` before the update that follows the rollout, so
+    ``EvalCallback`` at step ``t`` scores the model trained on the data up to the previous update:
+    with ``train_freq=250`` the evaluation at 250 steps sees untrained networks, and every evaluation
+    lags a training round. Here the evaluation at step ``t`` sees the update of the steps up to ``t``
+    (when ``train_freq`` divides ``eval_freq``; otherwise the first rollout start after ``t``, and
+    ``evaluations.npz`` records the step it ran at). The last one, at the end of ``learn``, scores the
+    final model. Every other behaviour (logging, ``evaluations.npz``, best model, child callbacks) is
+    ``EvalCallback``'s; a child callback's request to stop ends training at the next env step.
+
+    Arguments as :class:`~stable_baselines3.common.callbacks.EvalCallback`'s.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._evaluated_up_to = 0  # evaluations run, counted in multiples of eval_freq calls
+        self._continue_training = True
+
+    def _on_step(self) -> bool:
+        return self._continue_training
+
+    def _on_rollout_start(self) -> None:
+        self._evaluate_if_due()
+
+    def _on_training_end(self) -> None:
+        self._evaluate_if_due()
+
+    def _evaluate_if_due(self) -> None:
+        if self.eval_freq <= 0 or self.n_calls // self.eval_freq <= self._evaluated_up_to:
+            return
+        self._evaluated_up_to = self.n_calls // self.eval_freq
+        # EvalCallback._on_step evaluates when n_calls % eval_freq == 0: with eval_freq 1 it does now.
+        eval_freq, self.eval_freq = self.eval_freq, 1
+        try:
+            self._continue_training = super()._on_step() and self._continue_training
+        finally:
+            self.eval_freq = eval_freq

@@ -4,11 +4,14 @@ import threading
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback, StopTrainingOnRewardThreshold
 
-from sb3_criticpi2 import benchmark, enjoy, report, train
+from sb3_criticpi2 import RolloutEvalCallback, benchmark, enjoy, report, train
 from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR
 
 ENV = "InvertedPendulum-v5"
@@ -32,13 +35,62 @@ def logs(tmp_path_factory) -> Path:
 def test_train_writes_the_zoo_layout(logs, algo):
     run = logs / algo / f"{ENV}_1"
     with np.load(run / "evaluations.npz") as data:
-        assert list(data["timesteps"]) == [150, 300]
+        # The evaluation due at 150 runs after the update that follows it, at the rollout start at 200
+        # (train_freq 100; SB3's EvalCallback would score the model of 100 steps at 150), the last
+        # one after the final update (RolloutEvalCallback).
+        assert list(data["timesteps"]) == [200, 300]
         assert data["results"].shape == (2, 2)
     assert (run / f"{ENV}.zip").is_file()
     assert list(run.glob("*.monitor.csv"))
     config = yaml.load((run / ENV / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert dict(config)["learning_starts"] == 100
     assert (run / ENV / "command.txt").is_file()
+
+
+@pytest.mark.parametrize(
+    "callback_class, expected", [(RolloutEvalCallback, [(100, 2), (200, 4)]), (EvalCallback, [(100, 1), (200, 3)])]
+)
+def test_an_evaluation_scores_the_update_before_it(callback_class, expected, tmp_path):
+    """(env steps, updates) the model holds at each evaluation: one update per 50 steps."""
+    model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+    seen = []
+
+    class Record(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append((self.model.num_timesteps, self.model._n_updates))
+            return True
+
+    evaluation = callback_class(
+        gym.make("Pendulum-v1"),
+        eval_freq=100,
+        n_eval_episodes=1,
+        callback_after_eval=Record(),
+        log_path=str(tmp_path),
+        verbose=0,
+    )
+    model.learn(200, callback=evaluation)
+    assert seen == expected
+    assert list(evaluation.evaluations_timesteps) == [step for step, _ in expected]
+
+
+def test_an_evaluation_between_rollouts_runs_at_the_next_rollout_start(tmp_path):
+    model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+    evaluation = RolloutEvalCallback(
+        gym.make("Pendulum-v1"), eval_freq=75, n_eval_episodes=1, log_path=str(tmp_path), verbose=0
+    )
+    model.learn(200, callback=evaluation)
+    assert evaluation.evaluations_timesteps == [100, 150]  # due at 75 and 150; none due at 200
+
+
+def test_a_stop_request_after_an_evaluation_ends_training(tmp_path):
+    model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+    stop = StopTrainingOnRewardThreshold(reward_threshold=-np.inf)
+    evaluation = RolloutEvalCallback(
+        gym.make("Pendulum-v1"), eval_freq=100, n_eval_episodes=1, callback_on_new_best=stop, log_path=str(tmp_path), verbose=0
+    )
+    model.learn(300, callback=evaluation)
+    assert evaluation.evaluations_timesteps == [100]
+    assert model.num_timesteps == 101  # the next env step reads the request
 
 
 def test_enjoy_runs_a_trained_agent(logs, capsys):
