@@ -269,3 +269,39 @@ def test_train_finds_the_shipped_yaml_from_any_folder(tmp_path, monkeypatch):
     argv = train.prepare_arguments(["--algo", "criticpi2", "--env", ENV])
     assert argv[argv.index("-conf") + 1] == str(HYPERPARAMS_DIR / "criticpi2.yml")
     assert HYPERPARAMS_DIR.parent == Path(train.__file__).parent  # inside the package, shipped in the wheel
+
+
+def _sample_efficiency():
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "sample_efficiency.py"
+    spec = importlib.util.spec_from_file_location("sample_efficiency", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_sample_efficiency_passes_its_overrides_to_the_zoo_as_given():
+    import argparse
+
+    from rl_zoo3.utils import StoreDict
+
+    sample_efficiency = _sample_efficiency()
+    overrides = sample_efficiency.parse_overrides(
+        ["exploration_noise:lin_0.5", "policy_kwargs:{'compile_planner': True}", "horizon:10"]
+    )
+    parser = argparse.ArgumentParser()
+    parser.add_argument("-params", nargs="+", action=StoreDict)
+    assert parser.parse_args(["-params", *sample_efficiency.zoo_params(overrides)]).params == {
+        "exploration_noise": "lin_0.5",
+        "policy_kwargs": {"compile_planner": True},
+        "horizon": 10,
+    }
+
+
+def test_sample_efficiency_reads_the_harness_runs(logs):
+    sample_efficiency = _sample_efficiency()
+    (result,) = sample_efficiency.collect_results(str(logs), "criticpi2", [ENV], [0])
+    assert result["steps"] == [200, 300] and len(result["returns"]) == 2
+    with pytest.raises(SystemExit, match="no finished criticpi2 run of InvertedPendulum-v5 seed 1"):
+        sample_efficiency.collect_results(str(logs), "criticpi2", [ENV], [0, 1])
