@@ -8,7 +8,8 @@ rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1,
 one batched call (ms per env step), and with 16 envs again with float32 planning networks
 (``bf16_planning=False``; the default rounds the inputs of the hidden GEMMs of batches of 128
 samples or more to bfloat16 where the CPU has AMX), and the compiled planner (``compile_planner=True``)
-with 1, 4, 8 and 16 envs (and 16 in float32), after a first call per batch size that compiles it. Networks are
+with 1, 4, 8 and 16 envs (and 16 in float32), after a first call per batch size that compiles it, and
+Critic PI2 with other horizons (``--horizons``). Networks are
 untrained. Critic PI2's five trained IDP models of docs/results.md planned within 5 % of them, but
 weights that drive SiLU into denormal floats cost more (MPC's trained model: 111-117 ms against
 ~42). The table also gives each planner's multiply-accumulates per env step (the FLOP floor).
@@ -70,6 +71,9 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--block", type=int, default=10, help="consecutive calls per variant and round")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--horizons", type=int, nargs="*", default=[], help="also time Critic PI2 (one env, eager) with these horizons"
+    )
     parser.add_argument("--output", default=None, help="write the table as JSON here")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -83,6 +87,7 @@ def main() -> None:
         "criticpi2_actor_only": CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(plan_in_predict=False)),
         "ddpg": DDPG("MlpPolicy", env_id, seed=0),
     }
+    models.update({f"criticpi2_h{h}": CriticPI2("MlpPolicy", env_id, seed=0, horizon=h) for h in args.horizons})
     fp32 = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(bf16_planning=False))
     # compile_planner=True with the same weights: as a user gets it (wide bfloat16 batches stay eager), and in float32.
     compiled = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(compile_planner=True))
@@ -129,7 +134,7 @@ def main() -> None:
     for name, t in times.items():
         t = np.array(t)
         rows[name] = dict(median_ms=float(np.median(t)), p90_ms=float(np.percentile(t, 90)), mean_ms=float(t.mean()), n=len(t))
-    for name in ("criticpi2", "pi2_h50", "mpc_h50_k1000"):
+    for name in ("criticpi2", "pi2_h50", "mpc_h50_k1000", *(f"criticpi2_h{h}" for h in args.horizons)):
         rows[name]["macs_per_step"] = planner_macs(models[name])
 
     cfg = {k: v for k, v in vars(models["criticpi2"].policy.planner_config).items()}
