@@ -10,6 +10,7 @@ import pytest
 import yaml
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback, StopTrainingOnRewardThreshold
+from stable_baselines3.common.monitor import Monitor
 
 from sb3_criticpi2 import RolloutEvalCallback, benchmark, enjoy, report, train
 from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR
@@ -61,7 +62,7 @@ def test_an_evaluation_scores_the_update_before_it(callback_class, expected, tmp
             return True
 
     evaluation = callback_class(
-        gym.make("Pendulum-v1"),
+        Monitor(gym.make("Pendulum-v1")),
         eval_freq=100,
         n_eval_episodes=1,
         callback_after_eval=Record(),
@@ -76,7 +77,7 @@ def test_an_evaluation_scores_the_update_before_it(callback_class, expected, tmp
 def test_an_evaluation_between_rollouts_runs_at_the_next_rollout_start(tmp_path):
     model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
     evaluation = RolloutEvalCallback(
-        gym.make("Pendulum-v1"), eval_freq=75, n_eval_episodes=1, log_path=str(tmp_path), verbose=0
+        Monitor(gym.make("Pendulum-v1")), eval_freq=75, n_eval_episodes=1, log_path=str(tmp_path), verbose=0
     )
     model.learn(200, callback=evaluation)
     assert evaluation.evaluations_timesteps == [100, 150]  # due at 75 and 150; none due at 200
@@ -86,7 +87,12 @@ def test_a_stop_request_after_an_evaluation_ends_training(tmp_path):
     model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
     stop = StopTrainingOnRewardThreshold(reward_threshold=-np.inf)
     evaluation = RolloutEvalCallback(
-        gym.make("Pendulum-v1"), eval_freq=100, n_eval_episodes=1, callback_on_new_best=stop, log_path=str(tmp_path), verbose=0
+        Monitor(gym.make("Pendulum-v1")),
+        eval_freq=100,
+        n_eval_episodes=1,
+        callback_on_new_best=stop,
+        log_path=str(tmp_path),
+        verbose=0,
     )
     model.learn(300, callback=evaluation)
     assert evaluation.evaluations_timesteps == [100]
