@@ -25,8 +25,12 @@ import ast
 import numpy as np
 
 from sb3_criticpi2.provenance import write_results
+from sb3_criticpi2.report import THRESHOLDS as REPORT_THRESHOLDS
+from sb3_criticpi2.report import load_curve, steps_to_threshold
+from sb3_criticpi2.suite import SUITE
 
-THRESHOLDS = {"InvertedPendulum-v5": 1000.0, "InvertedDoublePendulum-v5": 9300.0}
+# The suite's envs with a threshold: the paper's two pendulums.
+THRESHOLDS = {env_id: REPORT_THRESHOLDS[env_id] for env_id in SUITE if env_id in REPORT_THRESHOLDS}
 
 
 def load_hyperparams(env_id: str, overrides: dict) -> tuple[dict, int]:
@@ -78,7 +82,6 @@ def collect_results(folder: str, algo: str, envs: list[str], seeds: list[int]) -
     :return: one record per finished (env, seed): evaluation steps and mean returns
     """
     from sb3_criticpi2.benchmark import Run, finished_runs
-    from sb3_criticpi2.report import load_curve
 
     done = finished_runs(folder)
     results = []
@@ -96,10 +99,7 @@ def collect_results(folder: str, algo: str, envs: list[str], seeds: list[int]) -
 
 def steps_to(result: dict, threshold: float) -> int | None:
     """:return: the first evaluation step whose mean return reaches ``threshold``, or None"""
-    for step, ret in zip(result["steps"], result["returns"], strict=True):
-        if ret >= threshold:
-            return step
-    return None
+    return steps_to_threshold(np.asarray(result["steps"]), np.asarray(result["returns"]), threshold)
 
 
 def table(results: list[dict]) -> str:

@@ -48,12 +48,16 @@ def test_train_writes_the_zoo_layout(logs, algo):
     assert (run / ENV / "command.txt").is_file()
 
 
+def sac_updating_every_50_steps() -> SAC:
+    return SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+
+
 @pytest.mark.parametrize(
     "callback_class, expected", [(RolloutEvalCallback, [(100, 2), (200, 4)]), (EvalCallback, [(100, 1), (200, 3)])]
 )
 def test_an_evaluation_scores_the_update_before_it(callback_class, expected, tmp_path):
     """(env steps, updates) the model holds at each evaluation: one update per 50 steps."""
-    model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+    model = sac_updating_every_50_steps()
     seen = []
 
     class Record(BaseCallback):
@@ -75,7 +79,7 @@ def test_an_evaluation_scores_the_update_before_it(callback_class, expected, tmp
 
 
 def test_an_evaluation_between_rollouts_runs_at_the_next_rollout_start(tmp_path):
-    model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+    model = sac_updating_every_50_steps()
     evaluation = RolloutEvalCallback(
         Monitor(gym.make("Pendulum-v1")), eval_freq=75, n_eval_episodes=1, log_path=str(tmp_path), verbose=0
     )
@@ -84,7 +88,7 @@ def test_an_evaluation_between_rollouts_runs_at_the_next_rollout_start(tmp_path)
 
 
 def test_a_stop_request_after_an_evaluation_ends_training(tmp_path):
-    model = SAC("MlpPolicy", "Pendulum-v1", train_freq=50, gradient_steps=1, learning_starts=0, batch_size=16, seed=0)
+    model = sac_updating_every_50_steps()
     stop = StopTrainingOnRewardThreshold(reward_threshold=-np.inf)
     evaluation = RolloutEvalCallback(
         Monitor(gym.make("Pendulum-v1")),
