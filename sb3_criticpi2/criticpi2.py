@@ -23,6 +23,7 @@ from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
+from sb3_criticpi2.discount import discount_for_limit, episode_limit
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
@@ -64,7 +65,9 @@ class CriticPI2(OffPolicyAlgorithm):
     :param learning_starts: env steps of uniformly random actions before planning and learning start
     :param batch_size: minibatch size of every update
     :param tau: Polyak coefficient of the critic's target network
-    :param gamma: discount factor of the critic and of the imagined trajectories
+    :param gamma: discount factor of the critic and of the imagined trajectories; ``"auto"``: from the
+        env's episode limit ``T``, ``clip(1 - 5 / T, 0.95, 0.99)``, and 0.99 without a limit
+        (:mod:`sb3_criticpi2.discount`)
     :param train_freq: update the networks every ``train_freq`` steps (or ``(n, "episode")``)
     :param gradient_steps: updates after each ``train_freq`` (-1: as many as env steps collected)
     :param n_samples: K, planner candidates per env in the first iteration
@@ -135,7 +138,7 @@ class CriticPI2(OffPolicyAlgorithm):
         learning_starts: int = 250,
         batch_size: int = 256,
         tau: float = 0.005,
-        gamma: float = 0.99,
+        gamma: float | str = "auto",
         train_freq: int | tuple[int, str] = 250,
         gradient_steps: int = 250,
         n_samples: int = 32,
@@ -174,6 +177,8 @@ class CriticPI2(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        if isinstance(gamma, str) and gamma != "auto":
+            raise ValueError(f"gamma must be a number or 'auto' (from the episode limit), got {gamma!r}")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -302,6 +307,15 @@ class CriticPI2(OffPolicyAlgorithm):
             )
 
     def _setup_model(self) -> None:
+        if self.gamma == "auto":  # a loaded model brings its number
+            if self.env is None:
+                raise ValueError(
+                    "gamma='auto' takes the discount from the env's episode limit: give an env, or gamma as a number"
+                )
+            limit = episode_limit(self.env)
+            self.gamma = discount_for_limit(limit)
+            if self.verbose >= 1:
+                print(f"CriticPI2: gamma = {self.gamma:g} from the episode limit {limit}")
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         window = self.recent_window

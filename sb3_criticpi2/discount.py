@@ -1,0 +1,63 @@
+"""
+The default discount, from the env's episode limit.
+
+Critic PI2 scores a candidate by a few imagined rewards plus ``gamma^n V(s_n)`` (eq. 13). The
+weight of ``V`` grows with the effective horizon ``1 / (1 - gamma)``: with SAC's ``gamma = 0.99`` on
+an env whose episodes end after 50 steps, ``V`` spans twice the episode and its noise outweighs the
+rewards that tell the candidates apart. ``gamma="auto"`` (the default) takes the effective horizon
+to a fifth of the episode limit ``T``, as TD-MPC2 does, and keeps SB3's 0.99 for long or unlimited
+episodes::
+
+    gamma = clip(1 - 5 / T, 0.95, 0.99)
+
+50-step episodes (Reacher) get 0.95, 200 (Pendulum) 0.975, 500 and more 0.99.
+"""
+
+from collections.abc import Sequence
+
+from stable_baselines3.common.vec_env import VecEnv
+
+# The effective horizon 1 / (1 - gamma) is the episode limit over this.
+EPISODE_FRACTION = 5
+GAMMA_MIN = 0.95
+GAMMA_MAX = 0.99
+
+
+def discount_for_limit(limit: int | None) -> float:
+    """
+    :param limit: the env's episode limit in steps, or None where episodes are not limited
+    :return: ``clip(1 - 5 / limit, 0.95, 0.99)``; 0.99 without a limit
+    """
+    if limit is None:
+        return GAMMA_MAX
+    return min(max(1.0 - EPISODE_FRACTION / limit, GAMMA_MIN), GAMMA_MAX)
+
+
+def _limit_of(spec: object, wrapper_limit: object) -> int | None:
+    limit = getattr(spec, "max_episode_steps", None)
+    if limit is None:
+        limit = wrapper_limit  # a TimeLimit around an unregistered env has no spec
+    return limit if isinstance(limit, int) and limit > 0 else None
+
+
+def episode_limit(env: VecEnv) -> int | None:
+    """
+    The episode limit of a VecEnv's envs: the env spec's ``max_episode_steps``, or a ``TimeLimit``
+    wrapper's limit where the env has no spec.
+
+    :param env: the training envs
+    :return: the limit in steps, or None where the envs have none
+    :raise ValueError: where the envs have different limits (no single default fits them)
+    """
+    specs: Sequence[object] = env.get_attr("spec")
+    try:
+        wrapper_limits: Sequence[object] = env.get_attr("_max_episode_steps")
+    except AttributeError:
+        wrapper_limits = [None] * len(specs)
+    limits = {_limit_of(spec, wrapper) for spec, wrapper in zip(specs, wrapper_limits, strict=True)}
+    if len(limits) > 1:
+        raise ValueError(
+            f"gamma='auto' takes the discount from the episode limit, but the envs have different limits "
+            f"{sorted(limits, key=lambda x: (x is None, x))}; pass gamma as a number"
+        )
+    return limits.pop()
