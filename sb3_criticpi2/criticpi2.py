@@ -66,7 +66,7 @@ class CriticPI2(OffPolicyAlgorithm):
     :param batch_size: minibatch size of every update
     :param tau: Polyak coefficient of the critic's target network
     :param gamma: discount factor of the critic and of the imagined trajectories; ``"auto"``: from the
-        env's episode limit ``T``, ``clip(1 - 5 / T, 0.95, 0.99)``, and 0.99 without a limit
+        env's episode limit ``T``, ``clip(1 - 5 / T, 0.9, 0.99)``, and 0.99 without a limit
         (:mod:`sb3_criticpi2.discount`)
     :param train_freq: update the networks every ``train_freq`` steps (or ``(n, "episode")``)
     :param gradient_steps: updates after each ``train_freq`` (-1: as many as env steps collected)

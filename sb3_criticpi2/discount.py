@@ -5,12 +5,14 @@ Critic PI2 scores a candidate by a few imagined rewards plus ``gamma^n V(s_n)`` 
 weight of ``V`` grows with the effective horizon ``1 / (1 - gamma)``: with SAC's ``gamma = 0.99`` on
 an env whose episodes end after 50 steps, ``V`` spans twice the episode and its noise outweighs the
 rewards that tell the candidates apart. ``gamma="auto"`` (the default) takes the effective horizon
-to a fifth of the episode limit ``T``, as TD-MPC2 does, and keeps SB3's 0.99 for long or unlimited
+to a fifth of the episode limit ``T``, TD-MPC2's rule, and keeps SB3's 0.99 for long or unlimited
 episodes::
 
-    gamma = clip(1 - 5 / T, 0.95, 0.99)
+    gamma = clip(1 - 5 / T, 0.9, 0.99)
 
-50-step episodes (Reacher) get 0.95, 200 (Pendulum) 0.975, 500 and more 0.99.
+50-step episodes (Reacher) get 0.9, 200 (Pendulum) 0.975, 500 and more 0.99. TD-MPC2 clips to
+[0.95, 0.995]; on Reacher-v5 0.9 did better than 0.95 on each of seeds 0-4, and the cap of 0.99
+keeps the settings measured on the 1000-step envs (docs/experiments.md).
 """
 
 from collections.abc import Sequence
@@ -19,14 +21,14 @@ from stable_baselines3.common.vec_env import VecEnv
 
 # The effective horizon 1 / (1 - gamma) is the episode limit over this.
 EPISODE_FRACTION = 5
-GAMMA_MIN = 0.95
+GAMMA_MIN = 0.9
 GAMMA_MAX = 0.99
 
 
 def discount_for_limit(limit: int | None) -> float:
     """
     :param limit: the env's episode limit in steps, or None where episodes are not limited
-    :return: ``clip(1 - 5 / limit, 0.95, 0.99)``; 0.99 without a limit
+    :return: ``clip(1 - 5 / limit, 0.9, 0.99)``; 0.99 without a limit
     """
     if limit is None:
         return GAMMA_MAX

@@ -12,10 +12,20 @@ from sb3_criticpi2.discount import discount_for_limit, episode_limit
 
 @pytest.mark.parametrize(
     ("limit", "gamma"),
-    [(50, 0.95), (60, 0.95), (100, 0.95), (200, 0.975), (400, 0.9875), (500, 0.99), (1000, 0.99), (None, 0.99)],
+    [
+        (20, 0.9),
+        (50, 0.9),
+        (60, 1 - 5 / 60),
+        (100, 0.95),
+        (200, 0.975),
+        (400, 0.9875),
+        (500, 0.99),
+        (1000, 0.99),
+        (None, 0.99),
+    ],
 )
 def test_discount_for_limit(limit, gamma):
-    # clip(1 - 5 / T, 0.95, 0.99): an effective horizon of a fifth of the episode, within SB3's 0.99.
+    # clip(1 - 5 / T, 0.9, 0.99): an effective horizon of a fifth of the episode, within SB3's 0.99.
     assert discount_for_limit(limit) == pytest.approx(gamma)
 
 
@@ -40,7 +50,7 @@ def test_mixed_limits_are_refused():
 
 
 def test_the_default_discount_follows_the_episode_limit():
-    for env_id, gamma in (("Pendulum-v1", 0.975), ("InvertedPendulum-v5", 0.99)):
+    for env_id, gamma in (("Reacher-v5", 0.9), ("Pendulum-v1", 0.975), ("InvertedPendulum-v5", 0.99)):
         model = CriticPI2("MlpPolicy", env_id, **FAST)
         assert model.gamma == pytest.approx(gamma)
         assert model.policy.gamma == model.gamma  # the planner's score (eq. 13) discounts with it too

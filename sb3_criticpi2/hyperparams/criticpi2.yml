@@ -10,8 +10,8 @@ default: &default
   train_freq: 250
   gradient_steps: 250
   tau: 0.005
-  # From the episode limit T: clip(1 - 5 / T, 0.95, 0.99), so 0.99 on the 1000-step MuJoCo envs,
-  # 0.975 on Pendulum-v1 (200) and 0.95 on Reacher-v5 (50) (docs/experiments.md).
+  # From the episode limit T: clip(1 - 5 / T, 0.9, 0.99), so 0.99 on the 1000-step MuJoCo envs,
+  # 0.975 on Pendulum-v1 (200) and 0.9 on Reacher-v5 (50) (docs/experiments.md).
   gamma: "auto"
   n_samples: 32
   n_iterations: 3
