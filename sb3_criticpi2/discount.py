@@ -15,8 +15,6 @@ episodes::
 keeps the settings measured on the 1000-step envs (docs/experiments.md).
 """
 
-from collections.abc import Sequence
-
 from stable_baselines3.common.vec_env import VecEnv
 
 # The effective horizon 1 / (1 - gamma) is the episode limit over this.
@@ -35,10 +33,7 @@ def discount_for_limit(limit: int | None) -> float:
     return min(max(1.0 - EPISODE_FRACTION / limit, GAMMA_MIN), GAMMA_MAX)
 
 
-def _limit_of(spec: object, wrapper_limit: object) -> int | None:
-    limit = getattr(spec, "max_episode_steps", None)
-    if limit is None:
-        limit = wrapper_limit  # a TimeLimit around an unregistered env has no spec
+def _positive_int(limit: object) -> int | None:
     return limit if isinstance(limit, int) and limit > 0 else None
 
 
@@ -51,12 +46,15 @@ def episode_limit(env: VecEnv) -> int | None:
     :return: the limit in steps, or None where the envs have none
     :raise ValueError: where the envs have different limits (no single default fits them)
     """
-    specs: Sequence[object] = env.get_attr("spec")
-    try:
-        wrapper_limits: Sequence[object] = env.get_attr("_max_episode_steps")
-    except AttributeError:
-        wrapper_limits = [None] * len(specs)
-    limits = {_limit_of(spec, wrapper) for spec, wrapper in zip(specs, wrapper_limits, strict=True)}
+    limits = [_positive_int(getattr(spec, "max_episode_steps", None)) for spec in env.get_attr("spec")]
+    # A TimeLimit around an unregistered env has no spec. Asked through has_attr first: a
+    # SubprocVecEnv worker dies on get_attr of an attribute its env lacks.
+    if None in limits and env.has_attr("_max_episode_steps"):
+        wrapper_limits = env.get_attr("_max_episode_steps")
+        limits = [
+            _positive_int(wrapper) if limit is None else limit for limit, wrapper in zip(limits, wrapper_limits, strict=True)
+        ]
+    limits = set(limits)
     if len(limits) > 1:
         raise ValueError(
             f"gamma='auto' takes the discount from the episode limit, but the envs have different limits "

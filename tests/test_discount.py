@@ -4,7 +4,7 @@ from fast_settings import FAST
 from gymnasium.envs.classic_control import PendulumEnv
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.discount import discount_for_limit, episode_limit
@@ -40,6 +40,17 @@ def test_episode_limit_of_unregistered_envs():
     assert episode_limit(DummyVecEnv([PendulumEnv])) is None
     assert episode_limit(DummyVecEnv([lambda: TimeLimit(PendulumEnv(), 60)])) == 60
     assert episode_limit(DummyVecEnv([lambda: gym.make("Pendulum-v1", max_episode_steps=80)])) == 80
+
+
+def test_episode_limit_of_subprocess_envs():
+    # The wrapper's limit is asked for only where the env has it: a SubprocVecEnv worker dies on
+    # get_attr of a missing attribute.
+    for make, limit in ((PendulumEnv, None), (lambda: TimeLimit(PendulumEnv(), 60), 60)):
+        env = SubprocVecEnv([make, make], start_method="fork")
+        try:
+            assert episode_limit(env) == limit
+        finally:
+            env.close()
 
 
 def test_mixed_limits_are_refused():
