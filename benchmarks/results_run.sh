@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The runs behind docs/results.md at the budgets that answer the paper's questions, sized for a
 # 2-core CPU machine: three chains side by side, each (algo, env) in one chain only (the zoo numbers
-# run folders when a run starts). Resumable: run it again and finished runs are skipped.
+# run folders when a run starts), each about 100 core-minutes of work. Resumable: run it again and
+# finished runs are skipped.
 # Then: python -m sb3_criticpi2.report -f logs -o docs/results
 # Usage: bash benchmarks/results_run.sh [log folder]
 #
@@ -11,7 +12,7 @@
 # - PI2 (H = 50) and MPC (H = 50, K = 1000) to 10,000 on both pendulums, seeds 0-2. Each of their
 #   evaluations plans every step of 3 episodes with the horizon-50 planner, so they evaluate every
 #   2,000 steps on 3 episodes (the others every 500 or 1,000 on 5).
-# About 6-7 hours on 2 cores (MPC's runs are most of it).
+# About 2 h 40 min on 2 cores (2026-12-17, with a few other runs on the machine).
 set -u
 LOGS=${1:-logs}
 IP=InvertedPendulum-v5
@@ -21,7 +22,6 @@ E5="--eval-episodes 5 --n-eval-envs 5"
 E3="--eval-episodes 3 --n-eval-envs 3"
 (
   $B --algos criticpi2 --envs $IP $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 500 $E5
-  $B --algos sac --envs $IP $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 1000 $E5
   $B --algos criticpi2_nogreedy --envs $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 500 $E5
 ) > "$LOGS.chain_a.out" 2>&1 &
 (
@@ -31,5 +31,6 @@ E3="--eval-episodes 3 --n-eval-envs 3"
 ) > "$LOGS.chain_b.out" 2>&1 &
 (
   $B --algos mpc --envs $IP $IDP --seeds 0 1 2 -n 10000 --eval-freq 2000 $E3
+  $B --algos sac --envs $IP $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 1000 $E5
 ) > "$LOGS.chain_c.out" 2>&1 &
 wait
