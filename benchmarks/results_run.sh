@@ -12,7 +12,7 @@
 # - PI2 (H = 50) and MPC (H = 50, K = 1000) to 10,000 on both pendulums, seeds 0-2. Each of their
 #   evaluations plans every step of 3 episodes with the horizon-50 planner, so they evaluate every
 #   2,000 steps on 3 episodes (the others every 500 or 1,000 on 5).
-# About 2 h 30 min on 2 cores (2026-12-17, with other runs on the machine and two extra chains).
+# About 2 h 30 min on 2 cores (2026-12-17: these runs, spread over up to five processes, with other work on the machine).
 set -u
 LOGS=${1:-logs}
 IP=InvertedPendulum-v5
