@@ -51,12 +51,12 @@ def parse_setting(spec: str, act_dim: int) -> tuple[str, dict | None]:
     :return: the setting's name and its planner overrides (None for the actor alone)
     """
     name, _, body = spec.partition(":")
-    if name == "actor":
-        return name, None
-    if name == "trained" or not body:
-        if name != "trained":
-            raise ValueError(f"setting {spec!r} has no overrides: write name:key=value,...")
-        return name, {}
+    if name in ("actor", "trained"):
+        if body:
+            raise ValueError(f"setting {spec!r}: the built-in {name!r} takes no overrides")
+        return name, None if name == "actor" else {}
+    if not body:
+        raise ValueError(f"setting {spec!r} has no overrides: write name:key=value,...")
     fields = {f.name for f in dataclasses.fields(PlannerConfig)}
     overrides = {}
     for item in body.split(","):
@@ -105,6 +105,8 @@ def main() -> None:
     names = [name for name, _ in settings]
     if len(set(names)) != len(names):
         raise ValueError(f"setting names must be unique, got {names}")
+    if "trained" not in names:
+        raise ValueError(f"the settings must include 'trained', which the others are compared with, got {names}")
     per_model = []
     for path in args.models:
         model = CriticPI2.load(path, device="cpu")
@@ -118,9 +120,9 @@ def main() -> None:
             print(f"{path} {name}: {np.mean(returns):.1f} ({ms:.2f} ms/step)", flush=True)
         per_model.append(row)
     summary = {}
+    trained = np.array([row["settings"]["trained"]["mean"] for row in per_model])
     for name in names:
         means = np.array([row["settings"][name]["mean"] for row in per_model])
-        trained = np.array([row["settings"]["trained"]["mean"] for row in per_model]) if "trained" in names else means
         summary[name] = {
             "mean": float(means.mean()),
             "mean_minus_trained": float((means - trained).mean()),
