@@ -513,9 +513,16 @@ class CriticPI2(OffPolicyAlgorithm):
             low = min(0.0, float(alive.min(initial=0.0))) * scale + min(0.0, float(end.min(initial=0.0)))
             high = max(0.0, float(alive.max(initial=0.0))) * scale + max(0.0, float(end.max(initial=0.0)))
             self.policy.value_bounds.set(th.tensor(low), th.tensor(high))
-        if self.policy.reward_model is not None:
+        model = self.policy.reward_model
+        if model is not None:
             rewards_t = th.as_tensor(rewards, dtype=th.float32, device=self.device)
-            self.policy.reward_model.reward_normalizer.update(rewards_t.unsqueeze(-1))
+            model.reward_normalizer.update(rewards_t.unsqueeze(-1))
+            if not model.learns_terminations:
+                # Every stored step, not the sample above: a rare termination must not be missed.
+                buffer = self.replay_buffer
+                size = buffer.size()
+                if (buffer.dones[:size] * (1.0 - buffer.timeouts[:size]) > 0).any():
+                    model.learn_terminations()
 
     def held_out_model_errors(self) -> dict[str, float]:
         """
@@ -595,9 +602,11 @@ class CriticPI2(OffPolicyAlgorithm):
                 reward_loss, termination_loss = policy.reward_model.loss(
                     obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
                 )
-                loss = loss + reward_loss + termination_loss
+                loss = loss + reward_loss
                 logs["reward_loss"].append(reward_loss.item())
-                logs["termination_loss"].append(termination_loss.item())
+                if termination_loss is not None:
+                    loss = loss + termination_loss
+                    logs["termination_loss"].append(termination_loss.item())
 
             # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
             if self.train_actor:

@@ -157,6 +157,12 @@ class RewardModel(nn.Module):
     """
     Learned reward ``r(s, a, s')`` and termination classifier ``done(s')`` for envs without known functions.
 
+    The termination classifier starts switched off: it predicts no termination and is not trained
+    until the collected data holds one (:meth:`learn_terminations`). Envs that never terminate
+    (HalfCheetah, Reacher, Pendulum) so skip a network in every update and every imagined step,
+    where a classifier trained on all-negative labels would predict the same. The switch is saved
+    with the weights.
+
     :param obs_dim: observation size
     :param act_dim: action size
     :param obs_normalizer: shared observation normaliser
@@ -177,6 +183,27 @@ class RewardModel(nn.Module):
         self.reward_normalizer = Normalizer(1)
         self.reward_net = mlp(2 * obs_dim + act_dim, 1, net_arch, activation_fn)
         self.termination_net = mlp(obs_dim, 1, net_arch, activation_fn)
+        # Saved with the weights; read in the planner's loop through the Python mirror (no sync).
+        self.register_buffer("terminations_learned", th.tensor(False))
+        self._terminations_learned = False
+
+    @property
+    def learns_terminations(self) -> bool:
+        """Whether the termination classifier is on (trained and predicting); off until data holds a termination."""
+        return self._terminations_learned
+
+    def learn_terminations(self) -> None:
+        """Switch the termination classifier on, for good: the data holds a termination."""
+        self.terminations_learned.fill_(True)
+        self._terminations_learned = True
+
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
+        key = prefix + "terminations_learned"
+        if key not in state_dict:
+            # Saved before the switch existed: the classifier was always trained and used.
+            state_dict[key] = th.tensor(True)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._terminations_learned = bool(self.terminations_learned)
 
     def _reward_features(self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
         return th.cat([self.obs_normalizer(obs), action, self.obs_normalizer(next_obs)], dim=-1)
@@ -187,15 +214,22 @@ class RewardModel(nn.Module):
         return self.reward_normalizer.inverse(out).squeeze(-1)
 
     def terminated(self, next_obs: th.Tensor) -> th.Tensor:
-        """:return: predicted terminations, bool (N,)."""
+        """:return: predicted terminations, bool (N,); all False while the classifier is off."""
+        if not self._terminations_learned:
+            return th.zeros(next_obs.shape[:-1], dtype=th.bool, device=next_obs.device)
         return self.termination_net(self.obs_normalizer(next_obs)).squeeze(-1) > 0.0
 
     def loss(
         self, obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor, reward: th.Tensor, termination: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """:return: MSE on normalised rewards and binary cross-entropy on terminations."""
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        :return: MSE on normalised rewards and binary cross-entropy on terminations (None while the
+            termination classifier is off)
+        """
         pred = self.reward_net(self._reward_features(obs, action, next_obs)).squeeze(-1)
         reward_loss = F.mse_loss(pred, self.reward_normalizer(reward.unsqueeze(-1)).squeeze(-1))
+        if not self._terminations_learned:
+            return reward_loss, None
         logits = self.termination_net(self.obs_normalizer(next_obs)).squeeze(-1)
         termination_loss = F.binary_cross_entropy_with_logits(logits, termination)
         return reward_loss, termination_loss

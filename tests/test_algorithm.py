@@ -103,9 +103,12 @@ def test_actor_only_fast_path_and_batched_envs():
 def test_learned_reward_for_unregistered_env():
     model = make_model(env_id="Pendulum-v1")
     assert model.reward_model == "learned" and model.policy.reward_model is not None
-    model.learn(100)
+    model.learn(250)  # past the first episode's truncation at 200 steps
+    assert model.replay_buffer.timeouts[: model.replay_buffer.size()].any()
     assert np.isfinite(model.logger.name_to_value["train/reward_loss"])
-    assert np.isfinite(model.logger.name_to_value["train/termination_loss"])
+    # Pendulum never terminates (a truncation is not one): the classifier stays off, untrained, predicting none.
+    assert not model.policy.reward_model.learns_terminations
+    assert "train/termination_loss" not in model.logger.name_to_value
     with pytest.raises(ValueError, match="no reward/termination functions are registered"):
         make_model(env_id="Pendulum-v1", reward_model="known")
 

@@ -46,6 +46,7 @@ def fresh_transitions(n_steps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def test_the_learned_termination_fires_on_hoppers_falls(hopper_model):
     model, _ = hopper_model
+    assert model.policy.reward_model.learns_terminations
     next_obs, fell = fresh_transitions(3_000, seed=123)
     assert fell.sum() >= 50, "random Hopper episodes end by falling"
     with th.no_grad():
@@ -96,3 +97,25 @@ def test_a_loaded_model_holds_nothing_out_of_a_buffer_it_did_not_fill(hopper_mod
     model.save(tmp_path / "hopper")
     loaded = CriticPI2.load(tmp_path / "hopper", env=gym.make(ENV))  # an empty buffer of its own
     assert not hasattr(loaded, "_held_out_start") and loaded.held_out_model_errors() == {}
+
+
+def test_the_termination_classifier_waits_for_a_termination(tmp_path):
+    """Off (predicting none, untrained) until the data holds a termination; the switch is saved."""
+    model = CriticPI2("MlpPolicy", ENV, reward_model="learned", learning_starts=50, train_freq=50, gradient_steps=2, seed=0)
+    head = model.policy.reward_model
+    assert not head.learns_terminations
+    falls = th.as_tensor(fresh_transitions(200, seed=1)[0])
+    assert not head.terminated(falls).any(), "an untrained classifier that is off predicts nothing"
+    before = [p.clone() for p in head.termination_net.parameters()]
+    model.learn(60)  # Hopper's random first episode falls within 60 steps (about 20-40 steps)
+    assert model.replay_buffer.dones[: model.replay_buffer.size()].any()
+    assert head.learns_terminations and "train/termination_loss" in model.logger.name_to_value
+    assert any(not th.equal(a, b) for a, b in zip(before, head.termination_net.parameters(), strict=True))
+    model.save(tmp_path / "on")
+    assert CriticPI2.load(tmp_path / "on").policy.reward_model.learns_terminations
+    # A state dict saved before the switch existed loads as always on, as it was trained.
+    state = {k: v for k, v in head.state_dict().items() if k != "terminations_learned"}
+    head.terminations_learned.fill_(False)
+    head._terminations_learned = False
+    head.load_state_dict(state)
+    assert head.learns_terminations
