@@ -111,7 +111,8 @@ class CriticPI2(OffPolicyAlgorithm):
         ``min(0, min r_alive) / (1 - gamma) + min(0, min r_end)`` up to the same with ``max``, where
         ``r_end`` are the rewards of terminating steps and ``r_alive`` the others
     :param reward_model: ``"auto"`` (known functions when the env id is registered, else learned),
-        ``"known"`` (fail if there are none) or ``"learned"``
+        ``"known"`` (fail if there are none) or ``"learned"``. A learned termination head predicts
+        none and is not trained until the replay data holds a termination (truncations do not count)
     :param reward_fn: your own ``r(s, a, s')`` on batched tensors in env units (needs ``termination_fn``)
     :param termination_fn: your own ``done(s')`` on batched tensors
     :param replay_buffer_class: replay buffer class (must derive from ``CriticPI2ReplayBuffer``)
