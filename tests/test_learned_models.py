@@ -106,6 +106,8 @@ def test_the_termination_classifier_waits_for_a_termination(tmp_path):
     assert not head.learns_terminations
     falls = th.as_tensor(fresh_transitions(200, seed=1)[0])
     assert not head.terminated(falls).any(), "an untrained classifier that is off predicts nothing"
+    model.save(tmp_path / "off")
+    assert not CriticPI2.load(tmp_path / "off").policy.reward_model.learns_terminations
     before = [p.clone() for p in head.termination_net.parameters()]
     model.learn(60)  # Hopper's random first episode falls within 60 steps (about 20-40 steps)
     assert model.replay_buffer.dones[: model.replay_buffer.size()].any()
