@@ -460,6 +460,14 @@ class CriticPI2(OffPolicyAlgorithm):
 
     # -------------------------------------------------------------- training
 
+    def _terminations(self, positions: slice | np.ndarray) -> np.ndarray:
+        """
+        :param positions: buffer positions to read
+        :return: whether each stored step terminated (done, not truncated), bool (P, n_envs)
+        """
+        buffer = self.replay_buffer
+        return buffer.dones[positions] * (1.0 - buffer.timeouts[positions]) > 0
+
     def _stored_transitions(
         self, positions: slice | np.ndarray, max_rows: int | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -476,7 +484,7 @@ class CriticPI2(OffPolicyAlgorithm):
         actions = buffer.actions[positions].reshape(rows, -1)
         next_obs = buffer.next_observations[positions].reshape(rows, -1)
         rewards = buffer.rewards[positions].reshape(-1)
-        ends = (buffer.dones[positions] * (1.0 - buffer.timeouts[positions])).reshape(-1) > 0  # terminations
+        ends = self._terminations(positions).reshape(-1)
         if max_rows is not None and rows > max_rows:
             idx = np.random.randint(0, rows, size=max_rows)
             obs, actions, next_obs, rewards, ends = obs[idx], actions[idx], next_obs[idx], rewards[idx], ends[idx]
@@ -520,9 +528,7 @@ class CriticPI2(OffPolicyAlgorithm):
             model.reward_normalizer.update(rewards_t.unsqueeze(-1))
             if not model.learns_terminations:
                 # Every stored step, not the sample above: a rare termination must not be missed.
-                buffer = self.replay_buffer
-                size = buffer.size()
-                if (buffer.dones[:size] * (1.0 - buffer.timeouts[:size]) > 0).any():
+                if self._terminations(slice(None, self.replay_buffer.size())).any():
                     model.learn_terminations()
 
     def held_out_model_errors(self) -> dict[str, float]:
