@@ -8,7 +8,8 @@
 #
 # Budgets (K, M and H of every planner as in hyperparams/):
 # - Critic PI2 to 20,000 steps on both pendulums, seeds 0-4; DDPG and SAC likewise.
-# - The ablations to 20,000 on InvertedDoublePendulum: no-greedy on seeds 0-4, the others on 0-2.
+# - The ablations to 20,000 on InvertedDoublePendulum: the paper's greedy keep-best on seeds 0-4,
+#   the others on 0-2.
 # - PI2 (H = 50) and MPC (H = 50, K = 1000) to 10,000 on both pendulums, seeds 0-2. Each of their
 #   evaluations plans every step of 3 episodes with the horizon-50 planner, so they evaluate every
 #   2,000 steps on 3 episodes (the others every 500 or 1,000 on 5).
@@ -22,7 +23,7 @@ E5="--eval-episodes 5 --n-eval-envs 5"
 E3="--eval-episodes 3 --n-eval-envs 3"
 (
   $B --algos criticpi2 --envs $IP $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 500 $E5
-  $B --algos criticpi2_nogreedy --envs $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 500 $E5
+  $B --algos criticpi2_greedy --envs $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 500 $E5
 ) > "$LOGS.chain_a.out" 2>&1 &
 (
   $B --algos ddpg --envs $IP $IDP --seeds 0 1 2 3 4 -n 20000 --eval-freq 1000 $E5

@@ -79,7 +79,10 @@ class CriticPI2(OffPolicyAlgorithm):
     :param sample_decay: factor applied to the number of candidates after each iteration (at least 2 are kept):
         the default 0.5 with ``std_decay=0.5`` scores 32, 16, 8 candidates, the same density per unit of a
         one-dimensional action as the interval shrinks (1.0: K every iteration)
-    :param greedy: execute the best candidate seen instead of the final PI2 mean
+    :param greedy: execute the best candidate seen over all iterations (the paper's keep-best) instead of the
+        last iteration's path-integral mean (eqs. 6-9). False by default: with a critic whose errors decide
+        the ranking, the best-scored candidate is partly the one with the largest error, and the mean
+        averages it out (docs/results.md)
     :param use_critic: score with the n-step TD return + V; False: Monte Carlo over the horizon (ablation;
         the critic is then not trained either)
     :param open_loop: perturb and optimise whole action sequences of ``horizon`` steps (the PI2 baseline);
@@ -149,7 +152,7 @@ class CriticPI2(OffPolicyAlgorithm):
         init_std: float = 0.5,
         std_decay: float = 0.5,
         sample_decay: float = 0.5,
-        greedy: bool = True,
+        greedy: bool = False,
         use_critic: bool = True,
         open_loop: bool = False,
         sampling: str = "gaussian",
@@ -417,7 +420,8 @@ class CriticPI2(OffPolicyAlgorithm):
             executed = executed_t.cpu().numpy()
             self.logger.record_mean("planner/time_ms_per_step", elapsed_ms / n_envs)
             self.logger.record_mean("planner/expert_score", float(result.score.mean()))
-            self.logger.record_mean("planner/greedy_switch_rate", float(result.greedy_switched.mean()))
+            if self.greedy:  # the weighted mean never switches
+                self.logger.record_mean("planner/greedy_switch_rate", float(result.greedy_switched.mean()))
             self.logger.record("rollout/exploration_noise", exploration_noise)
         self.replay_buffer.set_pending(expert, log_prob)
         return self.policy.unscale_action(executed), executed

@@ -51,7 +51,7 @@ class PlannerConfig:
     init_std: float = 0.5
     std_decay: float = 0.5
     sample_decay: float = 0.5
-    greedy: bool = True
+    greedy: bool = False
     use_critic: bool = True
     open_loop: bool = False
     sampling: str = "gaussian"

@@ -39,7 +39,7 @@ THRESHOLDS = {
     "InvertedDoublePendulum-v5": 9300.0,
 }
 BASELINES = ("criticpi2", "pi2", "mpc", "ddpg", "sac")
-ABLATIONS = ("criticpi2", "criticpi2_nocritic", "criticpi2_nogreedy", "criticpi2_noactor")
+ABLATIONS = ("criticpi2", "criticpi2_nocritic", "criticpi2_greedy", "criticpi2_noactor")
 LABELS = {
     "criticpi2": "Critic PI2",
     "pi2": "PI2 (H=50)",
@@ -47,7 +47,7 @@ LABELS = {
     "ddpg": "DDPG",
     "sac": "SAC",
     "criticpi2_nocritic": "no critic",
-    "criticpi2_nogreedy": "no greedy",
+    "criticpi2_greedy": "greedy keep-best (the paper's)",
     "criticpi2_noactor": "no actor training",
 }
 # Paper Table 3, mean seconds per step (GTX1660Ti + i7-9750H).

@@ -7,9 +7,9 @@ Names (``--algo``):
 - ``criticpi2``: :class:`~sb3_criticpi2.CriticPI2`
 - ``pi2``: :class:`~sb3_criticpi2.PI2` (horizon-50 open-loop PI2, Monte Carlo scoring)
 - ``mpc``: :class:`~sb3_criticpi2.MPC` (random shooting, horizon 50, K = 1000)
-- ``criticpi2_nocritic``, ``criticpi2_nogreedy``, ``criticpi2_noactor``: the ablations of the paper's
-  Fig. 4, :class:`~sb3_criticpi2.CriticPI2` with ``use_critic``, ``greedy`` or ``train_actor`` set
-  to False in their ``hyperparams/<name>.yml``
+- ``criticpi2_nocritic``, ``criticpi2_greedy``, ``criticpi2_noactor``: the ablations of the paper's
+  Fig. 4, :class:`~sb3_criticpi2.CriticPI2` with ``use_critic`` off, ``greedy`` on (the paper's
+  keep-best, off by default) or ``train_actor`` off in their ``hyperparams/<name>.yml``
 - ``ddpg``, ``sac`` and every other algorithm of rl-zoo3 stay as they are.
 """
 
@@ -31,7 +31,7 @@ ALGORITHMS: dict[str, type[BaseAlgorithm]] = {
     "pi2": PI2,
     "mpc": MPC,
     "criticpi2_nocritic": CriticPI2,
-    "criticpi2_nogreedy": CriticPI2,
+    "criticpi2_greedy": CriticPI2,
     "criticpi2_noactor": CriticPI2,
 }
 
@@ -160,7 +160,7 @@ SAMPLERS = {
     "pi2": sample_pi2_params,
     "mpc": sample_mpc_params,
     "criticpi2_nocritic": sample_criticpi2_params,
-    "criticpi2_nogreedy": sample_criticpi2_params,
+    "criticpi2_greedy": sample_criticpi2_params,
     "criticpi2_noactor": sample_criticpi2_params,
 }
 

@@ -43,6 +43,13 @@ def test_save_load_round_trip(tmp_path):
     assert not all(th.equal(v, params_of(model)[k]) for k, v in params_of(loaded).items())
 
 
+def test_a_model_saved_with_keep_best_plans_with_it_after_load(tmp_path):
+    # greedy became False by default: a model trained with the paper's keep-best must keep it.
+    make_model(greedy=True).save(tmp_path / "greedy")
+    loaded = CriticPI2.load(tmp_path / "greedy")
+    assert loaded.greedy and loaded.policy.planner_config.greedy
+
+
 def test_load_with_other_n_envs_and_policy_only(tmp_path):
     model = make_model()
     model.learn(100)
@@ -186,12 +193,13 @@ def test_learns_inverted_pendulum():
     assert len(returns) <= 8 and max(returns) >= 500, returns
 
 
-def test_logs_losses_and_planner_statistics(tmp_path):
+@pytest.mark.parametrize("greedy", [False, True])
+def test_logs_losses_and_planner_statistics(tmp_path, greedy):
     import csv
 
     from stable_baselines3.common.logger import configure
 
-    model = make_model(tensorboard_log=str(tmp_path / "tb"))
+    model = make_model(tensorboard_log=str(tmp_path / "tb"), greedy=greedy)
     model.learn(60)
     assert (tmp_path / "tb" / "CriticPI2_1").is_dir() and any((tmp_path / "tb" / "CriticPI2_1").iterdir())
     model.set_logger(configure(str(tmp_path / "csv"), ["csv"]))
@@ -205,7 +213,11 @@ def test_logs_losses_and_planner_statistics(tmp_path):
     for key in ("train/dynamics_loss", "train/critic_loss", "train/actor_loss", "planner/expert_score"):
         assert len(column(key)) > 0 and np.isfinite(column(key)).all(), key
     assert (column("planner/time_ms_per_step") > 0).all()
-    assert ((column("planner/greedy_switch_rate") >= 0) & (column("planner/greedy_switch_rate") <= 1)).all()
+    if greedy:
+        switches = column("planner/greedy_switch_rate")
+        assert len(switches) > 0 and ((switches >= 0) & (switches <= 1)).all()
+    else:  # the weighted mean never switches: nothing to log
+        assert len(column("planner/greedy_switch_rate")) == 0
 
 
 def test_learning_rate_schedule_reaches_the_optimiser():

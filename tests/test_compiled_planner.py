@@ -60,6 +60,7 @@ def twins(algo, **kwargs):
         (CriticPI2, {}, 1),
         (CriticPI2, {}, 4),
         (CriticPI2, {}, 16),
+        (CriticPI2, dict(greedy=True), 4),  # the paper's keep-best
         # The baselines' planner settings (open loop, Monte Carlo; uniform random shooting) at a short horizon.
         (PI2, dict(horizon=5), 4),
         (MPC, dict(horizon=5, n_samples=64), 4),

@@ -8,7 +8,12 @@ from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR, check_config, registe
 
 ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5")
 FILES = sorted(HYPERPARAMS_DIR.glob("*.yml"))
-ABLATED = {"criticpi2_nocritic": "use_critic", "criticpi2_nogreedy": "greedy", "criticpi2_noactor": "train_actor"}
+# ablation -> (the switch, its value there); criticpi2.yml has the other value
+ABLATED = {
+    "criticpi2_nocritic": ("use_critic", False),
+    "criticpi2_greedy": ("greedy", True),
+    "criticpi2_noactor": ("train_actor", False),
+}
 
 
 def test_there_is_a_file_for_every_algorithm():
@@ -34,17 +39,18 @@ def effective_arguments(algo: str, env_id: str) -> dict:
     """Constructor arguments a zoo run of ``algo`` on ``env_id`` ends up with."""
     signature = inspect.signature(ALGORITHMS[algo].__init__).parameters
     arguments = {k: p.default for k, p in signature.items() if p.default is not inspect.Parameter.empty}
-    entry = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())[env_id]
+    content = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+    entry = content[env_id if env_id in content else "default"]  # as the zoo picks it
     arguments.update({k: v for k, v in entry.items() if k != "n_timesteps"})
     return arguments
 
 
 @pytest.mark.parametrize("ablation", sorted(ABLATED))
-@pytest.mark.parametrize("env_id", ENVS)
+@pytest.mark.parametrize("env_id", (*ENVS, "HalfCheetah-v5"))  # the last: any env without an entry
 def test_each_ablation_is_criticpi2_with_one_switch_off(ablation, env_id):
     reference, ablated = effective_arguments("criticpi2", env_id), effective_arguments(ablation, env_id)
-    key = ABLATED[ablation]
-    assert reference[key] is True and ablated[key] is False
+    key, value = ABLATED[ablation]
+    assert reference[key] is (not value) and ablated[key] is value
     assert {k: v for k, v in ablated.items() if k != key} == {k: v for k, v in reference.items() if k != key}
 
 

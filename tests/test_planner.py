@@ -187,7 +187,7 @@ def test_sample_decay_scores_the_first_k_m_candidates_of_each_iteration():
     actor, dynamics, reward, value = toy_problem()
     recording_reward, seen_actions, seen_rewards = recording(reward)
 
-    config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, sample_decay=0.5, temperature=1.0)
+    config = PlannerConfig(n_samples=32, n_iterations=3, horizon=1, sample_decay=0.5, temperature=1.0, greedy=True)
     obs = th.tensor([[0.1]])
     noise = th.randn(3, 1, 32, 1, 1, generator=th.Generator().manual_seed(5))
     result = plan(obs, actor, dynamics, never_ends(recording_reward), value, config, 0.99, th.Generator(), noise=noise)

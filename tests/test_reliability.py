@@ -150,7 +150,7 @@ def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_weights(tmp_pa
         (dict(horizon=1), 1),
         (dict(n_samples=1, n_iterations=1, horizon=1), 1),
         ({}, 64),
-        (dict(greedy=False, n_samples=1), 3),
+        (dict(greedy=True, n_samples=1), 3),
     ],
 )
 def test_planner_edge_settings_give_valid_actions(settings, n_envs):

@@ -1,5 +1,6 @@
 # Critic PI2 (rl-zoo3 format: env-id keys, n_timesteps, policy, constructor arguments).
-# The class defaults written out (InvertedDoublePendulum-v5 adds more updates); the published figures used these (docs/benchmarks.md).
+# The class defaults written out (InvertedDoublePendulum-v5 adds more updates). The figures in docs/results.md
+# ran before greedy became false, with the settings of criticpi2_greedy.yml (docs/results.md).
 default: &default
   # Any other Box env (learned reward and termination for the planners) uses this entry.
   policy: "MlpPolicy"
@@ -22,6 +23,12 @@ default: &default
   # K_m = 32, 16, 8 candidates in iterations 1-3 (the std halves each time): 0.56x the network
   # FLOPs of 32, 32, 32. InvertedDoublePendulum-v5 learned as well (docs/experiments.md).
   sample_decay: 0.5
+  # Execute the last iteration's weighted mean, not the best candidate seen (the paper's keep-best,
+  # criticpi2_greedy.yml): the critic's errors decide the ranking, so the best-scored candidate is partly
+  # the one with the largest error. Seeds 0-4: HalfCheetah-v5 2,794 against 1,863 at 50k, Hopper-v5
+  # 935 against 720 (behind it until 30,000 steps), InvertedPendulum-v5 at 1000 within 1,500 steps
+  # on 5 of 5 against 2 of 5 (docs/results.md).
+  greedy: false
   actor_std: 0.1
   exploration_noise: 0.1
   vtrace_steps: 5

@@ -1,20 +1,24 @@
 # Ablation of Critic PI2 (paper Fig. 4): criticpi2.yml with train_actor set to false.
-InvertedPendulum-v5:
+default: &default
+  # Any other Box env uses this entry: the class defaults but train_actor.
   policy: "MlpPolicy"
+  n_timesteps: 20000
+  train_actor: false
+
+InvertedPendulum-v5:
+  <<: *default
   n_timesteps: 10000
   exploration_noise: lin_0.5
   recent_window: 500
   recent_growth: 0.3
   vtrace_steps: 10
   sample_decay: 1.0
-  train_actor: false
 
 InvertedDoublePendulum-v5:
-  policy: "MlpPolicy"
+  <<: *default
   n_timesteps: 20000
   gradient_steps: 500
   batch_size: 128
   recent_window: 1500
   recent_growth: 0.3
   vtrace_steps: 10
-  train_actor: false
