@@ -213,11 +213,14 @@ def test_report_on_an_empty_folder_says_so(tmp_path):
     [
         (["--algo", "critcpi2", "--env", ENV], "Unknown algorithm 'critcpi2' (did you mean 'criticpi2'?)"),
         (["--algo", "criticpi2", "--env", "InvertedPendulum-v9"], "Unknown env id 'InvertedPendulum-v9'"),
-        (["--algo", "criticpi2_nocritic", "--env", "Pendulum-v1"], "no entry for env 'Pendulum-v1'"),
+        (["--algo", "criticpi2", "--env", "Pendulum-v1", "-conf", "ONLY_IDP"], "no entry for env 'Pendulum-v1'"),
         (["--algo", "criticpi2", "--env", ENV, "-params", "n_sample:4"], "'n_sample' (did you mean 'n_samples'?)"),
     ],
 )
-def test_train_config_errors_name_the_problem(args, message, tmp_path):
+def test_train_config_errors_name_the_problem(args, message, tmp_path, tmp_path_factory):
+    only_idp = tmp_path_factory.mktemp("conf") / "only_idp.yml"  # a file without a 'default' entry
+    only_idp.write_text("InvertedDoublePendulum-v5:\n  policy: MlpPolicy\n  n_timesteps: 100\n")
+    args = [str(only_idp) if a == "ONLY_IDP" else a for a in args]
     with pytest.raises(SystemExit, match=None) as info:
         train.main([*args, "-f", str(tmp_path)])
     assert message in str(info.value)
