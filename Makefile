@@ -17,7 +17,7 @@ format:
 	ruff format sb3_criticpi2 tests benchmarks
 
 train-ip: install
-	$(PYTHON) -m sb3_criticpi2.quickstart --env InvertedPendulum-v5 --n-timesteps 5000 --output runs/quickstart $(QUICKSTART_ARGS)
+	$(PYTHON) -m sb3_criticpi2.quickstart --env InvertedPendulum-v5 --n-timesteps 10000 --output runs/quickstart $(QUICKSTART_ARGS)
 
 # Build the wheel, install it in a fresh venv and run quickstart and train from an empty folder.
 wheel-test:

@@ -4,7 +4,7 @@ own, else ``default``), evaluate it, and say where the model and the logs went.
 
 Example::
 
-    python -m sb3_criticpi2.quickstart --env InvertedPendulum-v5 --n-timesteps 5000 --output runs/quickstart
+    python -m sb3_criticpi2.quickstart --env InvertedPendulum-v5 --n-timesteps 10000 --output runs/quickstart
 """
 
 import argparse
@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> None:
     """
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="InvertedPendulum-v5", help="gymnasium env id")
-    parser.add_argument("--n-timesteps", type=int, default=5000, help="env steps to train")
+    parser.add_argument("--n-timesteps", type=int, default=10000, help="env steps to train")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--output", default="runs/quickstart", help="folder for the model and tensorboard logs")
