@@ -208,6 +208,10 @@ def test_report_on_an_empty_folder_says_so(tmp_path):
         report.main(["-f", str(tmp_path), "-o", str(tmp_path / "out")])
 
 
+# A zoo file with no entry for InvertedPendulum-v5 or Pendulum-v1, and no 'default'.
+ONLY_IDP_YAML = "InvertedDoublePendulum-v5:\n  policy: MlpPolicy\n  n_timesteps: 100\n"
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -218,8 +222,8 @@ def test_report_on_an_empty_folder_says_so(tmp_path):
     ],
 )
 def test_train_config_errors_name_the_problem(args, message, tmp_path, tmp_path_factory):
-    only_idp = tmp_path_factory.mktemp("conf") / "only_idp.yml"  # a file without a 'default' entry
-    only_idp.write_text("InvertedDoublePendulum-v5:\n  policy: MlpPolicy\n  n_timesteps: 100\n")
+    only_idp = tmp_path_factory.mktemp("conf") / "only_idp.yml"
+    only_idp.write_text(ONLY_IDP_YAML)
     args = [str(only_idp) if a == "ONLY_IDP" else a for a in args]
     with pytest.raises(SystemExit, match=None) as info:
         train.main([*args, "-f", str(tmp_path)])
@@ -266,7 +270,7 @@ def test_quickstart_without_an_entry_is_an_error(tmp_path):
     from sb3_criticpi2 import quickstart
 
     config = tmp_path / "only_idp.yml"
-    config.write_text("InvertedDoublePendulum-v5:\n  policy: MlpPolicy\n  n_timesteps: 100\n")
+    config.write_text(ONLY_IDP_YAML)
     with pytest.raises(SystemExit, match=r"no entry for env 'InvertedPendulum-v5' \(nor 'default'\)"):
         quickstart.main(["-conf", str(config), "--output", str(tmp_path / "out")])
     with pytest.raises(SystemExit, match="not found"):

@@ -4,7 +4,7 @@ import pytest
 import yaml
 
 from sb3_criticpi2 import CriticPI2
-from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR, check_config, register
+from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR, check_config, hyperparams_entry, register
 
 ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5")
 FILES = sorted(HYPERPARAMS_DIR.glob("*.yml"))
@@ -39,8 +39,8 @@ def effective_arguments(algo: str, env_id: str) -> dict:
     """Constructor arguments a zoo run of ``algo`` on ``env_id`` ends up with."""
     signature = inspect.signature(ALGORITHMS[algo].__init__).parameters
     arguments = {k: p.default for k, p in signature.items() if p.default is not inspect.Parameter.empty}
-    content = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
-    entry = content[env_id if env_id in content else "default"]  # as the zoo picks it
+    path = HYPERPARAMS_DIR / f"{algo}.yml"
+    _, entry = hyperparams_entry(yaml.safe_load(path.read_text()), env_id, str(path))  # as the zoo picks it
     arguments.update({k: v for k, v in entry.items() if k != "n_timesteps"})
     return arguments
 
