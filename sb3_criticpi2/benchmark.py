@@ -5,12 +5,12 @@ Runs land in rl-zoo3's layout (``<folder>/<algo>/<env>_<run>/``: ``evaluations.n
 ``<env>/config.yml``, the final model) and each run's output goes to
 ``<folder>/benchmark/<algo>_<env>_seed<seed>.log``. A run counts as finished when its final model
 exists and holds at least the requested number of env steps; finished runs are skipped, so an
-interrupted benchmark resumes where it stopped. Two runs of the same algorithm and env never start
-at the same time (the zoo numbers run folders when a run starts).
+interrupted benchmark resumes where it stopped. Every run gets a folder of its own (rl-zoo3's
+``--uuid``: ``<env>_<N>_<uuid>``), so seeds of one algorithm and env run at once without racing for
+a run number.
 
 ``--backend ray`` runs every cell as a Ray task instead, on a local cluster or on the one at
-``--address`` (:mod:`sb3_criticpi2.ray_runner`): the log folder must be shared by the nodes, and each
-run gets a folder of its own (``<env>_<N>_<uuid>``), so any cells may run at once.
+``--address`` (:mod:`sb3_criticpi2.ray_runner`): the log folder must be shared by the nodes.
 
 Example::
 
@@ -112,11 +112,15 @@ def is_finished(record: RunRecord) -> bool:
 
 
 def finished_runs(folder: str | Path) -> dict[Run, RunRecord]:
-    """:return: the latest finished run folder of each (algo, env, seed)."""
+    """:return: the latest finished run folder of each (algo, env, seed): the one whose final model was saved last."""
     out: dict[Run, RunRecord] = {}
+    saved: dict[Run, float] = {}
     for record in find_runs(folder):
         if is_finished(record):
-            out[Run(record.algo, record.env, record.seed)] = record
+            run = Run(record.algo, record.env, record.seed)
+            mtime = (record.path / f"{record.env}.zip").stat().st_mtime
+            if run not in out or mtime >= saved[run]:
+                out[run], saved[run] = record, mtime
     return out
 
 
@@ -152,7 +156,8 @@ def run_matrix(
     n_jobs: int,
 ) -> dict[Run, int]:
     """
-    Run the given cells, ``n_jobs`` at a time, never two of the same (algo, env) at once.
+    Run the given cells, ``n_jobs`` at a time, in order (each command must give its run a folder of
+    its own: ``--uuid``).
 
     :param runs: the cells to run
     :param commands: the train command line of a cell
@@ -163,20 +168,12 @@ def run_matrix(
     log_dir = Path(folder) / "benchmark"
     log_dir.mkdir(parents=True, exist_ok=True)
     pending = list(runs)
-    busy: set[tuple[str, str]] = set()
     status: dict[Run, int] = {}
-    lock = threading.Condition()
+    lock = threading.Lock()
 
     def take() -> Run | None:
         with lock:
-            while True:
-                if not pending:
-                    return None
-                for i, run in enumerate(pending):
-                    if (run.algo, run.env) not in busy:
-                        busy.add((run.algo, run.env))
-                        return pending.pop(i)
-                lock.wait()
+            return pending.pop(0) if pending else None
 
     def worker() -> None:
         while (run := take()) is not None:
@@ -190,8 +187,6 @@ def run_matrix(
             print(f"{outcome} {run.algo} {run.env} seed {run.seed}: {time.time() - start:.0f} s", flush=True)
             with lock:
                 status[run] = rc
-                busy.discard((run.algo, run.env))
-                lock.notify_all()
 
     threads = [threading.Thread(target=worker) for _ in range(max(1, n_jobs))]
     for t in threads:
@@ -294,7 +289,7 @@ def main(argv: list[str] | None = None) -> None:
     folder = args.log_folder
     if args.backend == "ray":
         folder = os.path.abspath(folder)  # the same path on every node of the shared file system
-        extra = [*extra, "--uuid"]  # a run folder of its own: no two runs race for a run number
+    extra = [*extra, "--uuid"]  # a run folder of its own: no two runs race for a run number
 
     def command(run: Run) -> list[str]:
         return train_command(run, folder, configs[run.algo], [*run_flags(run), *extra])

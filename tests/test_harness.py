@@ -1,7 +1,7 @@
 """The rl-zoo3 harness: train / enjoy / benchmark / report as a user runs them."""
 
-import threading
-import time
+import os
+import shutil
 from pathlib import Path
 
 import gymnasium as gym
@@ -135,24 +135,28 @@ def test_benchmark_skips_finished_runs(logs, capsys):
     assert "2 runs to do" in out and "--seed 1" in out and "--seed 0 " not in out
 
 
-def test_benchmark_never_runs_one_algo_env_twice_at_once(tmp_path, monkeypatch):
-    running: set[tuple[str, str]] = set()
-    clashes, lock = [], threading.Lock()
+def test_benchmark_runs_seeds_of_one_env_at_once_in_folders_of_their_own(tmp_path, capsys):
+    # Started together, two zoo runs would take the same run number and write into one folder.
+    args = ["--algos", "criticpi2", "--envs", ENV, "--seeds", "0", "1", "--n-jobs", "2", "-f", str(tmp_path)]
+    benchmark.main([*args, *SHORT[:2], "--eval-freq", "150", "-params", *PARAMS])
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(" (")[0].split(":")[0] for line in lines[1:3]] == [
+        f"start  criticpi2 {ENV} seed 0",
+        f"start  criticpi2 {ENV} seed 1",
+    ]  # both started before either finished
+    done = benchmark.finished_runs(tmp_path)
+    runs = [benchmark.Run("criticpi2", ENV, seed) for seed in (0, 1)]
+    assert set(done) == set(runs)
+    assert done[runs[0]].path != done[runs[1]].path
 
-    def fake_call(command, **kwargs):
-        key = (command[command.index("--algo") + 1], command[command.index("--env") + 1])
-        with lock:
-            clashes.append(key in running)
-            running.add(key)
-        time.sleep(0.02)
-        with lock:
-            running.discard(key)
-        return 0
 
-    monkeypatch.setattr(benchmark.subprocess, "call", fake_call)
-    runs = [benchmark.Run(a, e, s) for a in ("criticpi2", "sac") for e in ("A-v0", "B-v0") for s in range(3)]
-    status = benchmark.run_matrix(runs, lambda r: benchmark.train_command(r, str(tmp_path), None, []), str(tmp_path), 4)
-    assert len(status) == len(runs) and not any(clashes)
+def test_finished_runs_take_the_newest_of_a_seeds_runs(logs, tmp_path):
+    older = tmp_path / "criticpi2" / f"{ENV}_1"
+    shutil.copytree(logs / "criticpi2" / f"{ENV}_1", older)
+    newer = tmp_path / "criticpi2" / f"{ENV}_0_ffff"  # sorts before the older one
+    shutil.copytree(older, newer)
+    os.utime(older / f"{ENV}.zip", (1_000_000, 1_000_000))
+    assert benchmark.finished_runs(tmp_path)[benchmark.Run("criticpi2", ENV, 0)].path == newer
 
 
 def test_the_suite_sets_each_envs_budget_and_evaluations(tmp_path, capsys):
