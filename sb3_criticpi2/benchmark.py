@@ -5,12 +5,13 @@ Runs land in rl-zoo3's layout (``<folder>/<algo>/<env>_<run>/``: ``evaluations.n
 ``<env>/config.yml``, the final model) and each run's output goes to
 ``<folder>/benchmark/<algo>_<env>_seed<seed>.log``. A run counts as finished when its final model
 exists and holds at least the requested number of env steps; finished runs are skipped, so an
-interrupted benchmark resumes where it stopped. Every run gets a folder of its own (rl-zoo3's
-``--uuid``: ``<env>_<N>_<uuid>``), so seeds of one algorithm and env run at once without racing for
-a run number.
+interrupted benchmark resumes where it stopped. Runs of one algorithm and env start one after the
+other, each once the one before it has made its run folder (the zoo numbers them as they start),
+and then run side by side.
 
 ``--backend ray`` runs every cell as a Ray task instead, on a local cluster or on the one at
-``--address`` (:mod:`sb3_criticpi2.ray_runner`): the log folder must be shared by the nodes.
+``--address`` (:mod:`sb3_criticpi2.ray_runner`): the log folder must be shared by the nodes, and each
+run gets a folder of its own (``<env>_<N>_<uuid>``), so any cells may run at once.
 
 Example::
 
@@ -149,6 +150,15 @@ def train_command(run: Run, folder: str, config: str | None, extra: list[str]) -
     ]
 
 
+def numbered_run_folders(folder: str | Path, run: Run) -> set[str]:
+    """:return: the names of the zoo's numbered run folders of the cell's algorithm and env (``<env>_<N>``)."""
+    parent = Path(folder) / run.algo
+    prefix = f"{run.env}_"
+    if not parent.is_dir():
+        return set()
+    return {p.name for p in parent.iterdir() if p.name.startswith(prefix) and p.name[len(prefix) :].isdigit()}
+
+
 def run_matrix(
     runs: list[Run],
     commands: Callable[[Run], list[str]],
@@ -156,8 +166,11 @@ def run_matrix(
     n_jobs: int,
 ) -> dict[Run, int]:
     """
-    Run the given cells, ``n_jobs`` at a time, in order (each command must give its run a folder of
-    its own: ``--uuid``).
+    Run the given cells, ``n_jobs`` at a time, in order.
+
+    The zoo numbers a run's folder (``<env>_<N>``) when the run sets up, so two runs of one algorithm
+    and env started together would take the same number: the next such run starts once the one
+    before it has made its folder (or exited). Then they run side by side.
 
     :param runs: the cells to run
     :param commands: the train command line of a cell
@@ -168,21 +181,40 @@ def run_matrix(
     log_dir = Path(folder) / "benchmark"
     log_dir.mkdir(parents=True, exist_ok=True)
     pending = list(runs)
+    starting: set[tuple[str, str]] = set()  # (algo, env) whose run has not made its folder yet
     status: dict[Run, int] = {}
-    lock = threading.Lock()
+    lock = threading.Condition()
 
     def take() -> Run | None:
         with lock:
-            return pending.pop(0) if pending else None
+            while True:
+                if not pending:
+                    return None
+                for i, run in enumerate(pending):
+                    if (run.algo, run.env) not in starting:
+                        starting.add((run.algo, run.env))
+                        return pending.pop(i)
+                lock.wait()
+
+    def started(run: Run) -> None:
+        with lock:
+            starting.discard((run.algo, run.env))
+            lock.notify_all()
 
     def worker() -> None:
         while (run := take()) is not None:
             log_path = log_dir / f"{run.algo}_{run.env}_seed{run.seed}.log"
             start = time.time()
             print(f"start  {run.algo} {run.env} seed {run.seed} (log: {log_path})", flush=True)
-            command = commands(run)
+            before = numbered_run_folders(folder, run)
             with open(log_path, "w") as log:
-                rc = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT)
+                process = subprocess.Popen(commands(run), stdout=log, stderr=subprocess.STDOUT)
+                try:
+                    while process.poll() is None and not numbered_run_folders(folder, run) - before:
+                        time.sleep(0.2)
+                finally:
+                    started(run)
+                rc = process.wait()
             outcome = "done" if rc == 0 else f"FAILED (exit {rc})"
             print(f"{outcome} {run.algo} {run.env} seed {run.seed}: {time.time() - start:.0f} s", flush=True)
             with lock:
@@ -289,7 +321,7 @@ def main(argv: list[str] | None = None) -> None:
     folder = args.log_folder
     if args.backend == "ray":
         folder = os.path.abspath(folder)  # the same path on every node of the shared file system
-    extra = [*extra, "--uuid"]  # a run folder of its own: no two runs race for a run number
+        extra = [*extra, "--uuid"]  # a run folder of its own: no two runs race for a run number
 
     def command(run: Run) -> list[str]:
         return train_command(run, folder, configs[run.algo], [*run_flags(run), *extra])

@@ -135,7 +135,7 @@ def test_benchmark_skips_finished_runs(logs, capsys):
     assert "2 runs to do" in out and "--seed 1" in out and "--seed 0 " not in out
 
 
-def test_benchmark_runs_seeds_of_one_env_at_once_in_folders_of_their_own(tmp_path, capsys):
+def test_benchmark_runs_seeds_of_one_env_at_once_each_in_its_own_folder(tmp_path, capsys):
     # Started together, two zoo runs would take the same run number and write into one folder.
     args = ["--algos", "criticpi2", "--envs", ENV, "--seeds", "0", "1", "--n-jobs", "2", "-f", str(tmp_path)]
     benchmark.main([*args, *SHORT[:2], "--eval-freq", "150", "-params", *PARAMS])
@@ -147,7 +147,8 @@ def test_benchmark_runs_seeds_of_one_env_at_once_in_folders_of_their_own(tmp_pat
     done = benchmark.finished_runs(tmp_path)
     runs = [benchmark.Run("criticpi2", ENV, seed) for seed in (0, 1)]
     assert set(done) == set(runs)
-    assert done[runs[0]].path != done[runs[1]].path
+    # Numbered as the zoo numbers them, so enjoy's --exp-id finds them.
+    assert sorted(record.path.name for record in done.values()) == [f"{ENV}_1", f"{ENV}_2"]
 
 
 def test_finished_runs_take_the_newest_of_a_seeds_runs(logs, tmp_path):
