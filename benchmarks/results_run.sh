@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The runs behind docs/results.md at the budgets that answer the paper's questions, sized for a
-# 2-core CPU machine: three chains side by side, each about 100 core-minutes of work (every run has a
-# folder of its own, so chains may share an algorithm and env). Resumable: run it again and finished
-# runs are skipped.
+# 2-core CPU machine: three chains side by side, each (algo, env) in one chain only (the zoo numbers
+# run folders when a run starts), each about 100 core-minutes of work. Resumable: run it again and
+# finished runs are skipped.
 # Then: python -m sb3_criticpi2.report -f logs -o docs/results
 # Usage: bash benchmarks/results_run.sh [log folder]
 #
