@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+from rl_zoo3.utils import get_latest_run_id
 
 from sb3_criticpi2.suite import SUITE, SUITE_ALGOS
 from sb3_criticpi2.zoo import check_config, default_config, hyperparams_entry, load_hyperparams, register
@@ -150,15 +151,6 @@ def train_command(run: Run, folder: str, config: str | None, extra: list[str]) -
     ]
 
 
-def numbered_run_folders(folder: str | Path, run: Run) -> set[str]:
-    """:return: the names of the zoo's numbered run folders of the cell's algorithm and env (``<env>_<N>``)."""
-    parent = Path(folder) / run.algo
-    prefix = f"{run.env}_"
-    if not parent.is_dir():
-        return set()
-    return {p.name for p in parent.iterdir() if p.name.startswith(prefix) and p.name[len(prefix) :].isdigit()}
-
-
 def run_matrix(
     runs: list[Run],
     commands: Callable[[Run], list[str]],
@@ -206,11 +198,12 @@ def run_matrix(
             log_path = log_dir / f"{run.algo}_{run.env}_seed{run.seed}.log"
             start = time.time()
             print(f"start  {run.algo} {run.env} seed {run.seed} (log: {log_path})", flush=True)
-            before = numbered_run_folders(folder, run)
+            runs_dir = str(Path(folder) / run.algo)
+            before = get_latest_run_id(runs_dir, run.env)  # the zoo's own numbering of run folders
             with open(log_path, "w") as log:
                 process = subprocess.Popen(commands(run), stdout=log, stderr=subprocess.STDOUT)
                 try:
-                    while process.poll() is None and not numbered_run_folders(folder, run) - before:
+                    while process.poll() is None and get_latest_run_id(runs_dir, run.env) == before:
                         time.sleep(0.2)
                 finally:
                     started(run)
