@@ -27,6 +27,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.planner import PlannerConfig
@@ -70,7 +71,7 @@ def parse_setting(spec: str, act_dim: int) -> tuple[str, dict | None]:
     return name, overrides
 
 
-def play(model: CriticPI2, env: gym.Env, episodes: int, reset_seed: int) -> tuple[list[float], float]:
+def play(model: BaseAlgorithm, env: gym.Env, episodes: int, reset_seed: int) -> tuple[list[float], float]:
     """
     :return: the undiscounted return of each deterministic episode, and the median ms per ``predict``
     """

@@ -17,30 +17,10 @@ import argparse
 import gymnasium as gym
 import numpy as np
 import torch
+from planner_settings import play  # this folder's script: the same deterministic, per-seed episodes
 from stable_baselines3 import SAC
 
 from sb3_criticpi2.provenance import write_results
-
-
-def episode_returns(model: SAC, env_id: str, episodes: int, first_seed: int) -> np.ndarray:
-    """
-    :param model: the trained policy
-    :param env_id: gymnasium env id
-    :param episodes: deterministic episodes, each reset with its own seed
-    :param first_seed: the seed of the first episode's reset (then +1 per episode)
-    :return: the return of each episode, (episodes,)
-    """
-    env = gym.make(env_id)
-    returns = np.zeros(episodes)
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=first_seed + episode)
-        done = False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            returns[episode] += float(reward)
-            done = terminated or truncated
-    return returns
 
 
 def main() -> None:
@@ -59,7 +39,7 @@ def main() -> None:
     torch.set_num_threads(1)
     model = SAC("MlpPolicy", args.env, learning_starts=1000, seed=args.seed)  # hyperparams/sac.yml's default
     model.learn(args.steps)
-    returns = episode_returns(model, args.env, args.episodes, first_seed=10_000)
+    returns = np.array(play(model, gym.make(args.env), args.episodes, reset_seed=10_000)[0])  # (episodes,)
     groups = returns.reshape(-1, args.group).mean(axis=1)  # (episodes / group,)
     results = {
         "episode_mean": float(returns.mean()),
