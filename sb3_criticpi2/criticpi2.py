@@ -19,7 +19,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, obs_as_tensor, polyak_update
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
@@ -32,6 +32,9 @@ from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
 
 REWARD_MODELS = ("auto", "known", "learned")
+# The default exploration noise: 0.5 at the start of ``learn``, falling linearly to 0 at its end (a yaml
+# file's ``lin_0.5``; docs/algorithm.md).
+DEFAULT_EXPLORATION_NOISE = LinearSchedule(0.5, 0.0, 1.0)
 
 
 def _schedule(name: str, value: Any, high: float = math.inf) -> Schedule:
@@ -92,9 +95,10 @@ class CriticPI2(OffPolicyAlgorithm):
     :param train_actor: train the actor by imitation of expert actions; False leaves it at its
         initialisation (ablation)
     :param actor_std: the actor's fixed sigma, in the normalised action box
-    :param exploration_noise: std of the Gaussian noise added to the expert action during training; a
-        float, or a schedule of the remaining progress (1 at the start of ``learn``, 0 at its end) as for
-        ``learning_rate``, e.g. SB3's ``LinearSchedule``
+    :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
+        the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
+        ``learn``, 0 at its end) as for ``learning_rate``, e.g. SB3's ``LinearSchedule``. Default: 0.5
+        falling linearly to 0 over the ``learn`` call (early exploration, precise late episodes)
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -158,7 +162,7 @@ class CriticPI2(OffPolicyAlgorithm):
         sampling: str = "gaussian",
         train_actor: bool = True,
         actor_std: float = 0.1,
-        exploration_noise: float | Schedule = 0.1,
+        exploration_noise: float | Schedule = DEFAULT_EXPLORATION_NOISE,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,

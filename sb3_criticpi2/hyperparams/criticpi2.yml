@@ -30,7 +30,14 @@ default: &default
   # on 5 of 5 against 2 of 5 (docs/results.md).
   greedy: false
   actor_std: 0.1
-  exploration_noise: 0.1
+  # Exploration noise 0.5 falling linearly to 0 over the run. More early exploration breaks
+  # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
+  # the rail); the decay keeps late episodes long, so late evaluations stay in states the critic saw.
+  # With the class defaults otherwise: IP at 1000 within 1,500 steps on 8 of seeds 0-9 (0.1: 0 of 5),
+  # Pendulum-v1 -175 from 2,500 steps on, 8 of 80 evaluations below -250 (0.1: -192, 15 of 80), seeds
+  # 0-4; Reacher-v5 lower on seeds 0-2 (-6.9 to -8.9 over the run, 0.1: -7.1) (docs/experiments.md).
+  # InvertedDoublePendulum-v5 keeps 0.1 (its entry).
+  exploration_noise: lin_0.5
   vtrace_steps: 5
   rho_bar: 1.0
   c_bar: 1.0
@@ -39,12 +46,7 @@ default: &default
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
-  # More exploration breaks the lean-and-drift habit (pole held at a constant tilt, cart
-  # accelerating into the rail): seeds 0-4 scored 1000 by 1,500 steps on 4 and 3 of 5 in two runs (0.1: 2 of 5).
-  # Falling linearly to 0 over the run: with a constant 0.5 every training episode ends within ~40 steps,
-  # so the late 1000-step evaluations drift into states the critic never saw and 13 of 45 evaluations
-  # at 3k-10k (seeds 0-14) fell below 990; decaying, 4 of 45 (docs/experiments.md).
-  exploration_noise: lin_0.5
+  # The exploration noise is the default's (lin_0.5), measured here first (see the default entry).
   # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
   # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
   recent_window: 500
@@ -59,6 +61,9 @@ InvertedPendulum-v5:
 InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
+  # Little noise: with lin_0.5 (the default) seeds 0-4 stayed below 700 at 5,000 steps (0.1: 3 of 5
+  # at >= 9,300); constant 0.2 and 0.3 did not take off within 5,000 either (docs/experiments.md).
+  exploration_noise: 0.1
   # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
   gradient_steps: 500
   # ... on batches of 128: training runs 1.24x SAC's speed per env step (256: 0.85x); take-off

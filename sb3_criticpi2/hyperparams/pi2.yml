@@ -15,7 +15,6 @@ default: &default
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
-  exploration_noise: lin_0.5
   recent_window: 500
   recent_growth: 0.3
   vtrace_steps: 10
@@ -24,6 +23,7 @@ InvertedPendulum-v5:
 InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
+  exploration_noise: 0.1
   gradient_steps: 500
   batch_size: 128
   recent_window: 1500
