@@ -35,7 +35,7 @@ default: &default
   # the rail); the decay keeps late episodes long, so late evaluations stay in states the critic saw.
   # With the class defaults otherwise: IP at 1000 within 1,500 steps on 8 of seeds 0-9 (0.1: 0 of 5),
   # Pendulum-v1 -175 from 2,500 steps on, 8 of 80 evaluations below -250 (0.1: -192, 15 of 80), seeds
-  # 0-4; Reacher-v5 lower on seeds 0-2 (-6.9 to -8.9 over the run, 0.1: -7.1) (docs/experiments.md).
+  # 0-4; Reacher-v5 lower on each of seeds 0-4 (-7.1 at 20k, 0.1: -5.5) (docs/experiments.md).
   # InvertedDoublePendulum-v5 keeps 0.1 (its entry).
   exploration_noise: lin_0.5
   vtrace_steps: 5
