@@ -109,7 +109,7 @@ def test_enjoy_runs_a_trained_agent(logs, capsys):
 
 
 def test_a_schedule_in_the_yaml_reaches_the_model(logs):
-    # criticpi2.yml's InvertedPendulum entry: exploration_noise: lin_0.5, through the zoo's own conversion.
+    # criticpi2.yml's exploration_noise: lin_0.5 (the default entry's, inherited by InvertedPendulum's), via the zoo.
     from sb3_criticpi2 import CriticPI2
 
     model = CriticPI2.load(logs / "criticpi2" / f"{ENV}_1" / f"{ENV}.zip")

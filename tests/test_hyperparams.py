@@ -27,18 +27,23 @@ def test_every_file_parses_and_every_key_is_valid(path):
         check_config(path.stem, env_id, str(path))  # raises on an unknown key or a missing entry
 
 
+def with_zoo_schedules(params: dict) -> dict:
+    """``params`` with its ``lin_<value>`` strings turned into schedules, as the zoo turns them (other values kept)."""
+    from sb3_criticpi2.zoo import preprocess_schedules
+
+    strings = {k: v for k, v in params.items() if isinstance(v, str) and v.startswith("lin_")}
+    return {**params, **preprocess_schedules(strings)}
+
+
 def comparable(value):
     """A schedule as its values over the progress remaining (two schedule objects never compare equal)."""
     return tuple(value(p) for p in (1.0, 0.75, 0.5, 0.25, 0.0)) if callable(value) else value
 
 
 def test_criticpi2_yaml_defaults_equal_the_class_defaults():
-    from sb3_criticpi2.zoo import preprocess_schedules
-
     config = yaml.safe_load((HYPERPARAMS_DIR / "criticpi2.yml").read_text())
     signature = inspect.signature(CriticPI2.__init__).parameters
-    strings = preprocess_schedules({k: v for k, v in config["default"].items() if isinstance(v, str) and v.startswith("lin_")})
-    for key, value in {**config["default"], **strings}.items():
+    for key, value in with_zoo_schedules(config["default"]).items():
         if key not in ("policy", "n_timesteps"):
             assert comparable(signature[key].default) == pytest.approx(comparable(value)), key
 
@@ -50,15 +55,12 @@ def test_the_default_exploration_noise_falls_from_half_to_zero():
 
 def effective_arguments(algo: str, env_id: str) -> dict:
     """Constructor arguments a zoo run of ``algo`` on ``env_id`` ends up with (schedules as their values)."""
-    from sb3_criticpi2.zoo import preprocess_schedules
-
     signature = inspect.signature(ALGORITHMS[algo].__init__).parameters
     arguments = {k: p.default for k, p in signature.items() if p.default is not inspect.Parameter.empty}
     path = HYPERPARAMS_DIR / f"{algo}.yml"
     _, entry = hyperparams_entry(yaml.safe_load(path.read_text()), env_id, str(path))  # as the zoo picks it
     arguments.update({k: v for k, v in entry.items() if k != "n_timesteps"})
-    arguments.update(preprocess_schedules({k: v for k, v in arguments.items() if isinstance(v, str) and v.startswith("lin_")}))
-    return {k: comparable(v) for k, v in arguments.items()}
+    return {k: comparable(v) for k, v in with_zoo_schedules(arguments).items()}
 
 
 @pytest.mark.parametrize("ablation", sorted(ABLATED))
