@@ -19,11 +19,12 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, LinearSchedule, obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_update
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
 from sb3_criticpi2.discount import discount_for_limit, episode_limit
+from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
@@ -32,9 +33,6 @@ from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
 
 REWARD_MODELS = ("auto", "known", "learned")
-# The default exploration noise: 0.5 at the start of ``learn``, falling linearly to 0 at its end (a yaml
-# file's ``lin_0.5``; docs/algorithm.md).
-DEFAULT_EXPLORATION_NOISE = LinearSchedule(0.5, 0.0, 1.0)
 
 
 def _schedule(name: str, value: Any, high: float = math.inf) -> Schedule:
@@ -97,8 +95,9 @@ class CriticPI2(OffPolicyAlgorithm):
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
-        ``learn``, 0 at its end) as for ``learning_rate``, e.g. SB3's ``LinearSchedule``. Default: 0.5
-        falling linearly to 0 over the ``learn`` call (early exploration, precise late episodes)
+        ``learn``, 0 at its end) as for ``learning_rate``, e.g. SB3's ``LinearSchedule``. ``"auto"``:
+        from the env's episode limit ``T``, ``0.5 * min(1, T / 200)`` at the start of ``learn`` falling
+        linearly to 0 at its end, and 0.5 without a limit (:mod:`sb3_criticpi2.exploration`)
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -162,7 +161,7 @@ class CriticPI2(OffPolicyAlgorithm):
         sampling: str = "gaussian",
         train_actor: bool = True,
         actor_std: float = 0.1,
-        exploration_noise: float | Schedule = DEFAULT_EXPLORATION_NOISE,
+        exploration_noise: float | Schedule | str = "auto",
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,
@@ -187,6 +186,12 @@ class CriticPI2(OffPolicyAlgorithm):
     ):
         if isinstance(gamma, str) and gamma != "auto":
             raise ValueError(f"gamma must be a number or 'auto' (from the episode limit), got {gamma!r}")
+        if isinstance(exploration_noise, str) and exploration_noise != "auto":
+            raise ValueError(
+                f"exploration_noise must be a number, a schedule or 'auto' (from the episode limit), got "
+                f"{exploration_noise!r}; a zoo file's 'lin_0.5' is turned into a schedule by "
+                "sb3_criticpi2.zoo.preprocess_schedules"
+            )
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -315,15 +320,22 @@ class CriticPI2(OffPolicyAlgorithm):
             )
 
     def _setup_model(self) -> None:
-        if self.gamma == "auto":  # a loaded model brings its number
+        # A loaded model brings its numbers; "auto" follows the env's episode limit.
+        auto = tuple(name for name in ("gamma", "exploration_noise") if isinstance(getattr(self, name), str))
+        if auto:
             if self.env is None:
-                raise ValueError(
-                    "gamma='auto' takes the discount from the env's episode limit: give an env, or gamma as a number"
-                )
-            limit = episode_limit(self.env)
-            self.gamma = discount_for_limit(limit)
-            if self.verbose >= 1:
-                print(f"CriticPI2: gamma = {self.gamma:g} from the episode limit {limit}")
+                asked = " and ".join(f"{name}='auto'" for name in auto)
+                raise ValueError(f"{asked} follow the env's episode limit: give an env, or {' and '.join(auto)} as values")
+            limit = episode_limit(self.env, auto)
+            if "gamma" in auto:
+                self.gamma = discount_for_limit(limit)
+                if self.verbose >= 1:
+                    print(f"CriticPI2: gamma = {self.gamma:g} from the episode limit {limit}")
+            if "exploration_noise" in auto:
+                self.exploration_noise = exploration_noise_for_limit(limit)
+                if self.verbose >= 1:
+                    start = self.exploration_noise.start
+                    print(f"CriticPI2: exploration noise {start:g} falling to 0 over learn(), from the episode limit {limit}")
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         window = self.recent_window

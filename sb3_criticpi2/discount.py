@@ -37,12 +37,13 @@ def _positive_int(limit: object) -> int | None:
     return limit if isinstance(limit, int) and limit > 0 else None
 
 
-def episode_limit(env: VecEnv) -> int | None:
+def episode_limit(env: VecEnv, arguments: tuple[str, ...] = ("gamma",)) -> int | None:
     """
     The episode limit of a VecEnv's envs: the env spec's ``max_episode_steps``, or a ``TimeLimit``
     wrapper's limit where the env has no spec.
 
     :param env: the training envs
+    :param arguments: the ``"auto"`` arguments that asked, for the message
     :return: the limit in steps, or None where the envs have none
     :raise ValueError: where the envs have different limits (no single default fits them)
     """
@@ -56,8 +57,9 @@ def episode_limit(env: VecEnv) -> int | None:
         ]
     limits = set(limits)
     if len(limits) > 1:
+        asked = " and ".join(f"{argument}='auto'" for argument in arguments)
         raise ValueError(
-            f"gamma='auto' takes the discount from the episode limit, but the envs have different limits "
-            f"{sorted(limits, key=lambda x: (x is None, x))}; pass gamma as a number"
+            f"{asked} follow the episode limit, but the envs have different limits "
+            f"{sorted(limits, key=lambda x: (x is None, x))}; pass {' and '.join(arguments)} explicitly"
         )
     return limits.pop()

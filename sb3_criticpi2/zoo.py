@@ -68,6 +68,7 @@ def preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
 
     :param hyperparams: one env's entry
     :return: the entry with ``lin_<value>`` strings replaced by rl-zoo3's linear schedules
+        (``exploration_noise: auto``, the default from the episode limit, stays a string)
     """
     from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.utils import SimpleLinearSchedule
@@ -75,7 +76,7 @@ def preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
     hyperparams = _zoo_preprocess_schedules(ExperimentManager)(hyperparams)
     for key in SCHEDULE_KEYS:
         value = hyperparams.get(key)
-        if isinstance(value, str):
+        if isinstance(value, str) and (key, value) != ("exploration_noise", "auto"):
             kind, _, initial = value.partition("_")
             try:
                 hyperparams[key] = SimpleLinearSchedule(float(initial))

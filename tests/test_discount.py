@@ -55,9 +55,11 @@ def test_episode_limit_of_subprocess_envs():
 
 def test_mixed_limits_are_refused():
     env = DummyVecEnv([lambda: gym.make("Pendulum-v1", max_episode_steps=80), lambda: gym.make("Pendulum-v1")])
-    with pytest.raises(ValueError, match=r"different limits \[80, 200\]; pass gamma as a number"):
+    with pytest.raises(ValueError, match=r"different limits \[80, 200\]; pass gamma and exploration_noise explicitly"):
         CriticPI2("MlpPolicy", env, **FAST)
-    assert CriticPI2("MlpPolicy", env, gamma=0.9, **FAST).gamma == 0.9
+    with pytest.raises(ValueError, match=r"^gamma='auto' follow.*; pass gamma explicitly"):
+        CriticPI2("MlpPolicy", env, exploration_noise=0.1, **FAST)
+    assert CriticPI2("MlpPolicy", env, gamma=0.9, exploration_noise=0.1, **FAST).gamma == 0.9
 
 
 def test_the_default_discount_follows_the_episode_limit():

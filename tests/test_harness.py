@@ -108,8 +108,9 @@ def test_enjoy_runs_a_trained_agent(logs, capsys):
     assert "Loading" in capsys.readouterr().out
 
 
-def test_a_schedule_in_the_yaml_reaches_the_model(logs):
-    # criticpi2.yml's exploration_noise: lin_0.5 (the default entry's, inherited by InvertedPendulum's), via the zoo.
+def test_the_yaml_noise_schedule_reaches_the_model(logs):
+    # criticpi2.yml's exploration_noise: "auto" (the default entry's, inherited by InvertedPendulum's), via the
+    # zoo: 0.5 falling to 0 on its 1000-step episodes, saved with the model as a schedule.
     from sb3_criticpi2 import CriticPI2
 
     model = CriticPI2.load(logs / "criticpi2" / f"{ENV}_1" / f"{ENV}.zip")

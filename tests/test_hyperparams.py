@@ -48,11 +48,6 @@ def test_criticpi2_yaml_defaults_equal_the_class_defaults():
             assert comparable(signature[key].default) == pytest.approx(comparable(value)), key
 
 
-def test_the_default_exploration_noise_falls_from_half_to_zero():
-    noise = inspect.signature(CriticPI2.__init__).parameters["exploration_noise"].default
-    assert comparable(noise) == pytest.approx((0.5, 0.375, 0.25, 0.125, 0.0))
-
-
 def effective_arguments(algo: str, env_id: str) -> dict:
     """Constructor arguments a zoo run of ``algo`` on ``env_id`` ends up with (schedules as their values)."""
     signature = inspect.signature(ALGORITHMS[algo].__init__).parameters
@@ -86,8 +81,11 @@ def test_schedules_in_a_zoo_file():
         assert params["recent_fraction"](0.5) == pytest.approx(0.375)
         assert params["learning_rate"](0.5) == pytest.approx(5e-4)  # the zoo's own keys still work
         assert convert({"exploration_noise": 0.1})["exploration_noise"] == 0.1
+        assert convert({"exploration_noise": "auto"})["exploration_noise"] == "auto"  # the class resolves it
     with pytest.raises(ValueError, match=r"exploration_noise.*'cos_0\.5'"):
         preprocess_schedules({"exploration_noise": "cos_0.5"})
+    with pytest.raises(ValueError, match=r"recent_fraction.*'auto'"):
+        preprocess_schedules({"recent_fraction": "auto"})  # "auto" is exploration_noise's only
     with pytest.raises(ValueError, match=r"exploration_noise.*preprocess_schedules"):
         CriticPI2("MlpPolicy", "InvertedPendulum-v5", exploration_noise="lin_0.5")
 

@@ -30,14 +30,15 @@ default: &default
   # on 5 of 5 against 2 of 5 (docs/results.md).
   greedy: false
   actor_std: 0.1
-  # Exploration noise 0.5 falling linearly to 0 over the run. More early exploration breaks
+  # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
+  # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
   # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
   # the rail); the decay keeps late episodes long, so late evaluations stay in states the critic saw.
   # With the class defaults otherwise: IP at 1000 within 1,500 steps on 8 of seeds 0-9 (0.1: 0 of 5),
   # Pendulum-v1 -175 from 2,500 steps on, 8 of 80 evaluations below -250 (0.1: -192, 15 of 80), seeds
-  # 0-4; Reacher-v5 lower on each of seeds 0-4 (-7.1 at 20k, 0.1: -5.5) (docs/experiments.md).
-  # InvertedDoublePendulum-v5 keeps 0.1 (its entry).
-  exploration_noise: lin_0.5
+  # 0-4. Short episodes want less: Reacher-v5 -5.4 at 20k with 0.125, -7.1 with 0.5 (seeds 0-4)
+  # (docs/experiments.md). InvertedDoublePendulum-v5 keeps 0.1 (its entry).
+  exploration_noise: "auto"
   vtrace_steps: 5
   rho_bar: 1.0
   c_bar: 1.0
@@ -46,7 +47,7 @@ default: &default
 InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
-  # The exploration noise is the default's (lin_0.5), measured here first (see the default entry).
+  # The exploration noise is the default's (0.5 falling to 0 here), measured here first (see the default entry).
   # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
   # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
   recent_window: 500
