@@ -325,7 +325,8 @@ class CriticPI2(OffPolicyAlgorithm):
         if auto:
             if self.env is None:
                 asked = " and ".join(f"{name}='auto'" for name in auto)
-                raise ValueError(f"{asked} follow the env's episode limit: give an env, or {' and '.join(auto)} as values")
+                verb = "follows" if len(auto) == 1 else "follow"
+                raise ValueError(f"{asked} {verb} the env's episode limit: give an env, or {' and '.join(auto)} as values")
             limit = episode_limit(self.env, auto)
             if "gamma" in auto:
                 self.gamma = discount_for_limit(limit)

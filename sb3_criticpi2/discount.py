@@ -58,8 +58,9 @@ def episode_limit(env: VecEnv, arguments: tuple[str, ...] = ("gamma",)) -> int |
     limits = set(limits)
     if len(limits) > 1:
         asked = " and ".join(f"{argument}='auto'" for argument in arguments)
+        verb = "follows" if len(arguments) == 1 else "follow"
         raise ValueError(
-            f"{asked} follow the episode limit, but the envs have different limits "
+            f"{asked} {verb} the episode limit, but the envs have different limits "
             f"{sorted(limits, key=lambda x: (x is None, x))}; pass {' and '.join(arguments)} explicitly"
         )
     return limits.pop()

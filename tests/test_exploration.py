@@ -60,5 +60,5 @@ def test_bad_noise_is_refused_before_the_env_is_made():
 
 
 def test_auto_needs_an_env():
-    with pytest.raises(ValueError, match="exploration_noise='auto' follow the env's episode limit: give an env"):
+    with pytest.raises(ValueError, match="exploration_noise='auto' follows the env's episode limit: give an env"):
         CriticPI2("MlpPolicy", None, gamma=0.99, _init_setup_model=True)
