@@ -23,7 +23,7 @@ from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
-from sb3_criticpi2.discount import discount_for_limit, episode_limit
+from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_limit
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
@@ -324,9 +324,9 @@ class CriticPI2(OffPolicyAlgorithm):
         auto = tuple(name for name in ("gamma", "exploration_noise") if isinstance(getattr(self, name), str))
         if auto:
             if self.env is None:
-                asked = " and ".join(f"{name}='auto'" for name in auto)
-                verb = "follows" if len(auto) == 1 else "follow"
-                raise ValueError(f"{asked} {verb} the env's episode limit: give an env, or {' and '.join(auto)} as values")
+                raise ValueError(
+                    f"{auto_arguments(auto)} the env's episode limit: give an env, or {' and '.join(auto)} as values"
+                )
             limit = episode_limit(self.env, auto)
             if "gamma" in auto:
                 self.gamma = discount_for_limit(limit)

@@ -37,6 +37,12 @@ def _positive_int(limit: object) -> int | None:
     return limit if isinstance(limit, int) and limit > 0 else None
 
 
+def auto_arguments(arguments: tuple[str, ...]) -> str:
+    """:return: the subject of a message about ``"auto"`` arguments, e.g. ``"gamma='auto' follows"``"""
+    verb = "follows" if len(arguments) == 1 else "follow"
+    return " and ".join(f"{argument}='auto'" for argument in arguments) + f" {verb}"
+
+
 def episode_limit(env: VecEnv, arguments: tuple[str, ...] = ("gamma",)) -> int | None:
     """
     The episode limit of a VecEnv's envs: the env spec's ``max_episode_steps``, or a ``TimeLimit``
@@ -57,10 +63,8 @@ def episode_limit(env: VecEnv, arguments: tuple[str, ...] = ("gamma",)) -> int |
         ]
     limits = set(limits)
     if len(limits) > 1:
-        asked = " and ".join(f"{argument}='auto'" for argument in arguments)
-        verb = "follows" if len(arguments) == 1 else "follow"
         raise ValueError(
-            f"{asked} {verb} the episode limit, but the envs have different limits "
+            f"{auto_arguments(arguments)} the episode limit, but the envs have different limits "
             f"{sorted(limits, key=lambda x: (x is None, x))}; pass {' and '.join(arguments)} explicitly"
         )
     return limits.pop()

@@ -34,8 +34,8 @@ def test_the_default_noise_follows_the_episode_limit():
 
 
 def test_the_executed_actions_carry_the_limit_noise():
-    # Reacher's 50-step episodes: noise std 0.125 falling to 0, so executed - expert stays small,
-    # where a limit of 200 steps would give 0.5.
+    # Pendulum cut to 50-step episodes: noise std 0.125 falling to 0, so executed - expert stays small,
+    # where its own limit of 200 steps gives 0.5.
     def noise_of(env: gym.Env) -> float:
         model = CriticPI2("MlpPolicy", env, seed=0, **FAST)
         model.learn(100)
