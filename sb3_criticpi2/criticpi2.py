@@ -23,6 +23,7 @@ from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
+from sb3_criticpi2.colored_noise import ColoredNoise
 from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_limit
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig
@@ -33,6 +34,8 @@ from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
 
 REWARD_MODELS = ("auto", "known", "learned")
+# Steps per colored-noise sequence where the episode limit is not known.
+COLORED_NOISE_LENGTH = 1000
 
 
 def _schedule(name: str, value: Any, high: float = math.inf) -> Schedule:
@@ -98,6 +101,9 @@ class CriticPI2(OffPolicyAlgorithm):
         ``learn``, 0 at its end) as for ``learning_rate``, e.g. SB3's ``LinearSchedule``. ``"auto"``:
         from the env's episode limit ``T``, ``0.5 * min(1, T / 200)`` at the start of ``learn`` falling
         linearly to 0 at its end, and 0.5 without a limit (:mod:`sb3_criticpi2.exploration`)
+    :param exploration_noise_beta: colour of the exploration noise, the exponent of its power spectrum
+        ``1 / f^beta`` (:mod:`sb3_criticpi2.colored_noise`): 0 (default) independent Gaussian steps, 1 pink
+        noise, 2 red noise. The std per step stays ``exploration_noise``; one sequence per episode
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -162,6 +168,7 @@ class CriticPI2(OffPolicyAlgorithm):
         train_actor: bool = True,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
+        exploration_noise_beta: float = 0.0,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,
@@ -192,6 +199,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 f"{exploration_noise!r}; a zoo file's 'lin_0.5' is turned into a schedule by "
                 "sb3_criticpi2.zoo.preprocess_schedules"
             )
+        check_noise_beta(exploration_noise_beta)
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -233,6 +241,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.train_actor = train_actor
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
+        self.exploration_noise_beta = exploration_noise_beta
         self.vtrace_steps = vtrace_steps
         self.recent_window = recent_window
         self.recent_fraction = recent_fraction
@@ -348,6 +357,12 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.recent_growth > 0 and window is None:
             raise ValueError("recent_growth grows the recent window: set recent_window too (its smallest size)")
         self.exploration_noise_schedule = _schedule("exploration_noise", self.exploration_noise)
+        check_noise_beta(self.exploration_noise_beta)
+        self._colored_noise = None
+        if self.exploration_noise_beta > 0:
+            act_dim = int(np.prod(self.action_space.shape))
+            length = self._colored_noise_length()
+            self._colored_noise = ColoredNoise(float(self.exploration_noise_beta), self.n_envs, act_dim, length)
         check_spaces(self.observation_space, self.action_space)
         self._resolve_reward()
         self._check_vec_normalize()
@@ -386,6 +401,19 @@ class CriticPI2(OffPolicyAlgorithm):
         # Saved with the model (a torch variable), so a resumed run continues the same noise stream.
         self.planner_generator_state = self.policy.generator.get_state()
         self._convert_train_freq()
+
+    def _colored_noise_length(self) -> int:
+        """
+        :return: steps per colored-noise sequence: the envs' episode limit where they share one, else
+            ``COLORED_NOISE_LENGTH`` (a sequence restarts at every episode's end either way)
+        """
+        if self.env is None:
+            return COLORED_NOISE_LENGTH
+        try:
+            limit = episode_limit(self.env)
+        except ValueError:  # different limits
+            return COLORED_NOISE_LENGTH
+        return max(2, limit) if limit is not None else COLORED_NOISE_LENGTH
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """
@@ -428,7 +456,10 @@ class CriticPI2(OffPolicyAlgorithm):
             exploration_noise = self._scheduled("exploration_noise", self.exploration_noise_schedule)
             noise_std = exploration_noise if exploration_noise > 0 else self.actor_std
             if exploration_noise > 0:
-                noise = th.randn(expert_t.shape, generator=self.policy.generator, device=expert_t.device)
+                if self._colored_noise is None:
+                    noise = th.randn(expert_t.shape, generator=self.policy.generator, device=expert_t.device)
+                else:
+                    noise = self._colored_noise.sample(self.policy.generator, expert_t.device)
                 executed_t = (expert_t + exploration_noise * noise).clamp(-1.0, 1.0)
             else:
                 executed_t = expert_t
@@ -464,6 +495,9 @@ class CriticPI2(OffPolicyAlgorithm):
                         f"(env index {i}): {value}. CriticPI2 cannot learn a model from it; fix the env or end the "
                         "episode before such states."
                     )
+        if self._colored_noise is not None:
+            for i in np.flatnonzero(dones):
+                self._colored_noise.reset(int(i))
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def _scheduled(self, name: str, schedule: Schedule, high: float = math.inf) -> float:
@@ -798,10 +832,19 @@ class CriticPI2(OffPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         # A position in this run's replay buffer: meaningless for the buffer a loaded model gets.
-        return [*super()._excluded_save_params(), "_held_out_start"]
+        return [*super()._excluded_save_params(), "_held_out_start", "_colored_noise"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], ["planner_generator_state"]
+
+
+def check_noise_beta(beta: Any) -> None:
+    """
+    :param beta: the ``exploration_noise_beta`` argument
+    :raises ValueError: unless it is a number in [0, 2]
+    """
+    if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not 0.0 <= beta <= 2.0:
+        raise ValueError(f"exploration_noise_beta must be a number in [0, 2] (0 white, 1 pink, 2 red), got {beta!r}")
 
 
 def check_spaces(obs_space: spaces.Space, act_space: spaces.Space) -> None:
