@@ -95,6 +95,10 @@ class CriticPI2(OffPolicyAlgorithm):
         (random-shooting MPC)
     :param train_actor: train the actor by imitation of expert actions; False leaves it at its
         initialisation (ablation)
+    :param actor_value_gradient: weight ``alpha`` of a second actor loss beside the imitation,
+        ``-alpha Q(s, pi(s)) / mean |Q|`` with the one-step ``Q = r + gamma (1 - done) V(s')`` through the
+        learned model (eq. 13 with n = 1; the batch's mean ``|Q|`` scales it, as in TD3+BC). Only the
+        actor learns from it. 0 (default): imitation only, as in the paper
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -166,6 +170,7 @@ class CriticPI2(OffPolicyAlgorithm):
         open_loop: bool = False,
         sampling: str = "gaussian",
         train_actor: bool = True,
+        actor_value_gradient: float = 0.0,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -200,6 +205,12 @@ class CriticPI2(OffPolicyAlgorithm):
                 "sb3_criticpi2.zoo.preprocess_schedules"
             )
         check_noise_beta(exploration_noise_beta)
+        if (
+            isinstance(actor_value_gradient, bool)
+            or not isinstance(actor_value_gradient, (int, float))
+            or not (0.0 <= actor_value_gradient < math.inf)
+        ):
+            raise ValueError(f"actor_value_gradient must be a number >= 0 (0: imitation only), got {actor_value_gradient!r}")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -239,6 +250,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.open_loop = open_loop
         self.sampling = sampling
         self.train_actor = train_actor
+        self.actor_value_gradient = actor_value_gradient
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
@@ -672,7 +684,14 @@ class CriticPI2(OffPolicyAlgorithm):
 
             # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
             if self.train_actor:
-                actor_loss = F.mse_loss(policy.actor(obs0), seq.expert_actions[:, 0])
+                actor_action = policy.actor(obs0)  # (B, A)
+                actor_loss = F.mse_loss(actor_action, seq.expert_actions[:, 0])
+                if self.actor_value_gradient > 0:
+                    # Also climb Q(s, pi(s)) = r + gamma (1 - done) V(s') through the model (the networks
+                    # other than the actor held fixed), scaled as TD3+BC does: alpha / mean |Q|.
+                    q = self._model_q(obs0, actor_action)  # (B,)
+                    actor_loss = actor_loss - self.actor_value_gradient * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
+                    logs.setdefault("actor_q", []).append(q.mean().item())
                 loss = loss + actor_loss
                 logs["actor_loss"].append(actor_loss.item())
 
@@ -728,6 +747,29 @@ class CriticPI2(OffPolicyAlgorithm):
         for key, values in logs.items():
             if values:
                 self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def _model_q(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """
+        ``Q(s, a) = r(s, a, s') + gamma (1 - done(s')) V(s')`` with ``s'`` from the dynamics model, its
+        gradient reaching ``action`` only (the model, reward and critic weights are held fixed).
+
+        :param obs: (B, obs_dim)
+        :param action: normalised actions, (B, A)
+        :return: (B,)
+        """
+        policy = self.policy
+        fixed = [m for m in (policy.dynamics, policy.reward_model, policy.critic) if m is not None]
+        params = [p for m in fixed for p in m.parameters() if p.requires_grad]
+        for p in params:
+            p.requires_grad_(False)
+        try:
+            next_obs = policy.dynamics(obs, action)  # (B, obs_dim)
+            reward, terminated = policy.outcome(obs, action, next_obs)  # (B,), (B,)
+            value = policy.critic(next_obs) if self.use_critic else th.zeros_like(reward)  # (B,)
+            return reward + self.gamma * (~terminated).to(reward.dtype) * value
+        finally:
+            for p in params:
+                p.requires_grad_(True)
 
     def learn(
         self: SelfCriticPI2,

@@ -1,0 +1,43 @@
+import pytest
+import torch as th
+from fast_settings import FAST
+
+from sb3_criticpi2 import CriticPI2
+
+
+def test_model_q_is_the_one_step_model_return_and_moves_only_the_actor():
+    model = CriticPI2("MlpPolicy", "Pendulum-v1", reward_model="learned", actor_value_gradient=2.5, seed=0, **FAST)
+    model.learn(120)
+    policy = model.policy
+    obs = th.as_tensor(model.replay_buffer.observations[:64, 0]).float()
+    action = policy.actor(obs)
+    q = model._model_q(obs, action)
+    with th.no_grad():
+        next_obs = policy.dynamics(obs, action)
+        reward, terminated = policy.outcome(obs, action, next_obs)
+        expected = reward + model.gamma * (~terminated).float() * policy.critic(next_obs)
+    th.testing.assert_close(q, expected)
+    policy.optimizer.zero_grad()
+    (-q.mean()).backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.actor.parameters())
+    for net in (policy.dynamics, policy.reward_model, policy.critic):
+        assert all(p.grad is None for p in net.parameters()), type(net).__name__
+        assert all(p.requires_grad for p in net.parameters())  # restored
+
+
+def test_the_value_gradient_raises_the_actors_model_q():
+    # Same data and seed: the actor trained with the value-gradient term scores a higher model Q.
+    def actor_q(weight: float) -> float:
+        model = CriticPI2("MlpPolicy", "Pendulum-v1", reward_model="learned", actor_value_gradient=weight, seed=0, **FAST)
+        model.learn(300)
+        obs = th.as_tensor(model.replay_buffer.observations[:300, 0]).float()
+        with th.no_grad():
+            return float(model._model_q(obs, model.policy.actor(obs)).mean())
+
+    assert actor_q(2.5) > actor_q(0.0)
+
+
+@pytest.mark.parametrize("weight", [-1.0, float("nan"), float("inf"), "high", True])
+def test_a_bad_weight_is_refused_before_the_env_is_made(weight):
+    with pytest.raises(ValueError, match="actor_value_gradient must be a number >= 0"):
+        CriticPI2("MlpPolicy", "NoSuchEnv-v0", actor_value_gradient=weight)
