@@ -204,13 +204,8 @@ class CriticPI2(OffPolicyAlgorithm):
                 f"{exploration_noise!r}; a zoo file's 'lin_0.5' is turned into a schedule by "
                 "sb3_criticpi2.zoo.preprocess_schedules"
             )
-        check_noise_beta(exploration_noise_beta)
-        if (
-            isinstance(actor_value_gradient, bool)
-            or not isinstance(actor_value_gradient, (int, float))
-            or not (0.0 <= actor_value_gradient < math.inf)
-        ):
-            raise ValueError(f"actor_value_gradient must be a number >= 0 (0: imitation only), got {actor_value_gradient!r}")
+        check_number("exploration_noise_beta", exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
+        check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -369,7 +364,7 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.recent_growth > 0 and window is None:
             raise ValueError("recent_growth grows the recent window: set recent_window too (its smallest size)")
         self.exploration_noise_schedule = _schedule("exploration_noise", self.exploration_noise)
-        check_noise_beta(self.exploration_noise_beta)
+        check_number("exploration_noise_beta", self.exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
         self._colored_noise = None
         if self.exploration_noise_beta > 0:
             act_dim = int(np.prod(self.action_space.shape))
@@ -880,13 +875,17 @@ class CriticPI2(OffPolicyAlgorithm):
         return ["policy", "policy.optimizer"], ["planner_generator_state"]
 
 
-def check_noise_beta(beta: Any) -> None:
+def check_number(name: str, value: Any, high: float = math.inf, meaning: str = "") -> None:
     """
-    :param beta: the ``exploration_noise_beta`` argument
-    :raises ValueError: unless it is a number in [0, 2]
+    :param name: the constructor argument, for the message
+    :param value: its value
+    :param high: largest allowed value (``math.inf``: any finite number)
+    :param meaning: what its values mean, for the message
+    :raises ValueError: unless ``value`` is a finite int or float in ``[0, high]``
     """
-    if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not 0.0 <= beta <= 2.0:
-        raise ValueError(f"exploration_noise_beta must be a number in [0, 2] (0 white, 1 pink, 2 red), got {beta!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= high or math.isinf(value):
+        allowed = "a number >= 0" if math.isinf(high) else f"a number in [0, {high:g}]"
+        raise ValueError(f"{name} must be {allowed} ({meaning}), got {value!r}")
 
 
 def check_spaces(obs_space: spaces.Space, act_space: spaces.Space) -> None:
