@@ -29,6 +29,7 @@ from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
+from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
 from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence_values, vtrace_targets
 
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
@@ -98,7 +99,8 @@ class CriticPI2(OffPolicyAlgorithm):
     :param actor_value_gradient: weight ``alpha`` of a second actor loss beside the imitation,
         ``-alpha Q(s, pi(s)) / mean |Q|`` with the one-step ``Q = r + gamma (1 - done) V(s')`` through the
         learned model (eq. 13 with n = 1; the batch's mean ``|Q|`` scales it, as in TD3+BC). Only the
-        actor learns from it. 0 (default): imitation only, as in the paper
+        actor learns from it. 0: imitation only, as in the paper. ``"auto"`` (default): from the action
+        dimension, 0 for one dimension and 2.5 for more (:mod:`sb3_criticpi2.value_gradient`)
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -170,7 +172,7 @@ class CriticPI2(OffPolicyAlgorithm):
         open_loop: bool = False,
         sampling: str = "gaussian",
         train_actor: bool = True,
-        actor_value_gradient: float = 0.0,
+        actor_value_gradient: float | str = "auto",
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -205,7 +207,14 @@ class CriticPI2(OffPolicyAlgorithm):
                 "sb3_criticpi2.zoo.preprocess_schedules"
             )
         check_number("exploration_noise_beta", exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
-        check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only")
+        if isinstance(actor_value_gradient, str):
+            if actor_value_gradient != "auto":
+                raise ValueError(
+                    "actor_value_gradient must be a number >= 0 (0: imitation only) or 'auto' (from the action "
+                    f"dimension), got {actor_value_gradient!r}"
+                )
+        else:
+            check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -353,6 +362,10 @@ class CriticPI2(OffPolicyAlgorithm):
                 if self.verbose >= 1:
                     start = self.exploration_noise.start
                     print(f"CriticPI2: exploration noise {start:g} falling to 0 over learn(), from the episode limit {limit}")
+        if isinstance(self.actor_value_gradient, str):  # "auto", checked in __init__
+            self.actor_value_gradient = value_gradient_for_action_dim(int(np.prod(self.action_space.shape)))
+            if self.verbose >= 1:
+                print(f"CriticPI2: actor_value_gradient = {self.actor_value_gradient:g} from the action dimension")
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         window = self.recent_window

@@ -41,3 +41,19 @@ def test_the_value_gradient_raises_the_actors_model_q():
 def test_a_bad_weight_is_refused_before_the_env_is_made(weight):
     with pytest.raises(ValueError, match="actor_value_gradient must be a number >= 0"):
         CriticPI2("MlpPolicy", "NoSuchEnv-v0", actor_value_gradient=weight)
+
+
+@pytest.mark.parametrize(("env_id", "expected"), [("Pendulum-v1", 0.0), ("Reacher-v5", 2.5)])
+def test_auto_follows_the_action_dimension_and_is_saved_as_a_number(env_id, expected, tmp_path):
+    # The default: imitation only for a one-dimensional action (Pendulum), the value gradient for more (Reacher: 2).
+    model = CriticPI2("MlpPolicy", env_id, seed=0, **FAST)
+    assert model.actor_value_gradient == expected
+    model.learn(60)
+    assert ("train/actor_q" in model.logger.name_to_value) == (expected > 0)
+    model.save(tmp_path / "model")
+    assert CriticPI2.load(tmp_path / "model").actor_value_gradient == expected
+
+
+def test_a_string_other_than_auto_is_refused_before_the_env_is_made():
+    with pytest.raises(ValueError, match=r"actor_value_gradient must be a number >= 0 .* or 'auto'"):
+        CriticPI2("MlpPolicy", "NoSuchEnv-v0", actor_value_gradient="on")

@@ -30,6 +30,12 @@ default: &default
   # on 5 of 5 against 2 of 5 (docs/results.md).
   greedy: false
   actor_std: 0.1
+  # The actor also climbs the model's one-step Q = r + gamma V(s') where the action has two or more
+  # dimensions (2.5, TD3+BC's weight; 0 for one). HalfCheetah-v5 (6-D) 3,612 at 50k against 2,456 with
+  # imitation only, higher on each of seeds 0-4; Reacher-v5 (2-D) -5.3 against -5.4; Hopper-v5 (3-D)
+  # 636 against 856, lower on 3 of 5. On InvertedPendulum-v5 (1-D) it delayed the take-off
+  # (docs/algorithm.md).
+  actor_value_gradient: "auto"
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
   # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
