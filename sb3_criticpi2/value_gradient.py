@@ -17,8 +17,8 @@ gradient points along the ones they miss.
 
 Seeds 0-4 at the budget's end, imitation only against ``alpha = 2.5`` (docs/algorithm.md):
 
-- HalfCheetah-v5 (6 dimensions): 2,456 against 3,612, higher on every seed (seeds 5 and 6: 1,291
-  against 3,646);
+- HalfCheetah-v5 (6 dimensions): 2,456 against 3,612, higher on each seed (seeds 5-7: 1,737
+  against 2,863, lower on seed 7);
 - Reacher-v5 (2): -5.4 against -5.3;
 - Hopper-v5 (3): 856 against 636, lower on 3 of 5 (imitation only, seed 0 began to hop).
 """
