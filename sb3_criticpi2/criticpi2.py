@@ -207,13 +207,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 "sb3_criticpi2.zoo.preprocess_schedules"
             )
         check_number("exploration_noise_beta", exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
-        if isinstance(actor_value_gradient, str):
-            if actor_value_gradient != "auto":
-                raise ValueError(
-                    "actor_value_gradient must be a number >= 0 (0: imitation only) or 'auto' (from the action "
-                    f"dimension), got {actor_value_gradient!r}"
-                )
-        else:
+        if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         if env is not None:
             env = maybe_make_env(env, verbose)
