@@ -101,6 +101,9 @@ class CriticPI2(OffPolicyAlgorithm):
         learned model (eq. 13 with n = 1; the batch's mean ``|Q|`` scales it, as in TD3+BC). Only the
         actor learns from it. 0: imitation only, as in the paper. ``"auto"`` (default): from the action
         dimension, 0 for one dimension and 2.5 for more (:mod:`sb3_criticpi2.value_gradient`)
+    :param value_gradient_batch_size: rows of each batch that the value gradient runs on, evenly spaced
+        through it (each row costs the model, reward and critic a forward and a backward pass); None
+        (default) or at least ``batch_size``: every row
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -173,6 +176,7 @@ class CriticPI2(OffPolicyAlgorithm):
         sampling: str = "gaussian",
         train_actor: bool = True,
         actor_value_gradient: float | str = "auto",
+        value_gradient_batch_size: int | None = None,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -209,6 +213,14 @@ class CriticPI2(OffPolicyAlgorithm):
         check_number("exploration_noise_beta", exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
+        if value_gradient_batch_size is not None and (
+            isinstance(value_gradient_batch_size, bool)
+            or not isinstance(value_gradient_batch_size, (int, np.integer))
+            or value_gradient_batch_size < 1
+        ):
+            raise ValueError(
+                f"value_gradient_batch_size must be a positive int or None (every row), got {value_gradient_batch_size!r}"
+            )
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -249,6 +261,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.sampling = sampling
         self.train_actor = train_actor
         self.actor_value_gradient = actor_value_gradient
+        self.value_gradient_batch_size = value_gradient_batch_size
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
@@ -691,7 +704,10 @@ class CriticPI2(OffPolicyAlgorithm):
                 if self.actor_value_gradient > 0:
                     # Also climb Q(s, pi(s)) = r + gamma (1 - done) V(s') through the model (the networks
                     # other than the actor held fixed), scaled as TD3+BC does: alpha / mean |Q|.
-                    q = self._model_q(obs0, actor_action)  # (B,)
+                    # On every k-th row (k = ceil(B / value_gradient_batch_size)), so that a recent window's
+                    # share of the batch is kept.
+                    rows = self._value_gradient_rows(batch)
+                    q = self._model_q(obs0[rows], actor_action[rows])  # (B / k,)
                     actor_loss = actor_loss - self.actor_value_gradient * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
                     logs.setdefault("actor_q", []).append(q.mean().item())
                 loss = loss + actor_loss
@@ -749,6 +765,11 @@ class CriticPI2(OffPolicyAlgorithm):
         for key, values in logs.items():
             if values:
                 self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def _value_gradient_rows(self, batch: int) -> slice:
+        """:return: the rows of a batch of ``batch`` that the actor's value gradient runs on."""
+        size = self.value_gradient_batch_size
+        return slice(None, None, 1 if size is None or size >= batch else math.ceil(batch / size))
 
     def _model_q(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
         """

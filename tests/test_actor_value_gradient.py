@@ -57,3 +57,41 @@ def test_auto_follows_the_action_dimension_and_is_saved_as_a_number(env_id, expe
 def test_a_string_other_than_auto_is_refused_before_the_env_is_made():
     with pytest.raises(ValueError, match=r"actor_value_gradient must be a number >= 0 .* or 'auto'"):
         CriticPI2("MlpPolicy", "NoSuchEnv-v0", actor_value_gradient="on")
+
+
+@pytest.mark.parametrize(
+    ("size", "batch", "expected"),
+    [
+        (64, 256, list(range(0, 256, 4))),
+        (64, 100, list(range(0, 100, 2))),
+        (64, 64, list(range(64))),
+        (None, 32, list(range(32))),
+    ],
+)
+def test_the_value_gradient_rows_are_evenly_spaced_through_the_batch(size, batch, expected):
+    model = CriticPI2("MlpPolicy", "Pendulum-v1", value_gradient_batch_size=size, **FAST)
+    assert list(range(batch))[model._value_gradient_rows(batch)] == expected
+
+
+def test_training_runs_the_value_gradient_on_the_sub_batch_only(monkeypatch):
+    model = CriticPI2(
+        "MlpPolicy", "Pendulum-v1", reward_model="learned", actor_value_gradient=2.5, seed=0, **{**FAST, "batch_size": 32}
+    )
+    model.value_gradient_batch_size = 8
+    seen = []
+    model_q = model._model_q
+
+    def spy(obs, action):
+        seen.append((obs.shape[0], action.shape[0]))
+        return model_q(obs, action)
+
+    monkeypatch.setattr(model, "_model_q", spy)
+    model.learn(60)
+    assert len(seen) == model._n_updates > 0  # once in every update
+    assert set(seen) == {(8, 8)}  # on every 4th of the 32 rows
+
+
+@pytest.mark.parametrize("size", [0, -4, 2.5, "64", True])
+def test_a_bad_value_gradient_batch_size_is_refused_before_the_env_is_made(size):
+    with pytest.raises(ValueError, match="value_gradient_batch_size must be a positive int or None"):
+        CriticPI2("MlpPolicy", "NoSuchEnv-v0", value_gradient_batch_size=size)

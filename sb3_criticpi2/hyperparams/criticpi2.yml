@@ -36,6 +36,8 @@ default: &default
   # 636 against 856, lower on 3 of 5. On InvertedPendulum-v5 (1-D) it delayed the take-off
   # (docs/algorithm.md).
   actor_value_gradient: "auto"
+  # ... on every row of each batch (null; an int: that many evenly spaced rows).
+  value_gradient_batch_size: null
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
   # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
