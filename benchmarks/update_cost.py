@@ -1,0 +1,74 @@
+"""
+Cost of one training update: milliseconds per ``train`` update step of Critic PI2 with imitation only
+and with the actor's value gradient on all rows or on a sub-batch, in one process with
+``torch.set_num_threads(1)``.
+
+A model with the class defaults collects ``--fill`` env steps; then the settings take turns running
+``--updates`` updates on the same replay data, ``--repeats`` times, and the table gives the median of
+each (the networks keep learning across turns, so every setting sees the same mix of weights).
+
+Example::
+
+    python benchmarks/update_cost.py --env HalfCheetah-v5 --output benchmarks/results/update_cost.json
+"""
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2.provenance import write_results
+from sb3_criticpi2.value_gradient import VALUE_GRADIENT_WEIGHT
+
+
+def parse_batch_size(text: str) -> int | None:
+    """:return: a value-gradient sub-batch size, ``all`` as None (every row)."""
+    return None if text == "all" else int(text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="HalfCheetah-v5")
+    parser.add_argument("--fill", type=int, default=800, help="env steps collected before timing")
+    parser.add_argument("--updates", type=int, default=40, help="updates per turn")
+    parser.add_argument("--repeats", type=int, default=8, help="turns per setting")
+    parser.add_argument(
+        "--sub-batches",
+        nargs="*",
+        type=parse_batch_size,
+        default=[None, 64, 32],
+        help="value_gradient_batch_size values (all: every row)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--output", default=None, help="write the table as JSON here")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    model = CriticPI2("MlpPolicy", gym.make(args.env), seed=args.seed)
+    model.learn(args.fill)
+    # (alpha, value_gradient_batch_size): imitation only first, then the value gradient per sub-batch
+    settings = [(0.0, None)] + [(VALUE_GRADIENT_WEIGHT, size) for size in args.sub_batches]
+    times: dict[tuple[float, int | None], list[float]] = {s: [] for s in settings}
+    for _ in range(args.repeats):
+        for alpha, size in settings:
+            model.actor_value_gradient, model.value_gradient_batch_size = alpha, size
+            start = time.perf_counter()
+            model.train(args.updates, model.batch_size)
+            times[(alpha, size)].append(1000.0 * (time.perf_counter() - start) / args.updates)
+    base = float(np.median(times[settings[0]]))
+    rows = {}
+    print(f"{args.env}, batch {model.batch_size}, medians of {args.repeats} turns of {args.updates} updates")
+    print("| actor_value_gradient | value_gradient_batch_size | ms per update | against imitation only |\n|---|---|---|---|")
+    for (alpha, size), values in times.items():
+        median = float(np.median(values))
+        name = "imitation only" if alpha == 0 else f"{alpha:g}, {'all' if size is None else size} rows"
+        rows[name] = dict(ms_per_update=median, ratio=median / base, turns_ms=values)
+        print(f"| {alpha:g} | {'all' if size is None else size} | {median:.2f} | {median / base:.2f}x |")
+    if args.output:
+        write_results(args.output, dict(env=args.env, batch_size=model.batch_size, rows=rows))
+
+
+if __name__ == "__main__":
+    main()
