@@ -101,9 +101,10 @@ class CriticPI2(OffPolicyAlgorithm):
         learned model (eq. 13 with n = 1; the batch's mean ``|Q|`` scales it, as in TD3+BC). Only the
         actor learns from it. 0: imitation only, as in the paper. ``"auto"`` (default): from the action
         dimension, 0 for one dimension and 2.5 for more (:mod:`sb3_criticpi2.value_gradient`)
-    :param value_gradient_batch_size: rows of each batch that the value gradient runs on, evenly spaced
-        through it (each row costs the model, reward and critic a forward and a backward pass); None
-        (default) or at least ``batch_size``: every row
+    :param value_gradient_batch_size: run the value gradient on at most this many rows of each batch,
+        every k-th with ``k = ceil(batch_size / value_gradient_batch_size)`` (each row costs the model,
+        reward and critic a forward and a backward pass); None (default) or at least ``batch_size``:
+        every row
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of

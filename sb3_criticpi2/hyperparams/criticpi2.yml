@@ -36,9 +36,9 @@ default: &default
   # 636 against 856, lower on 3 of 5. On InvertedPendulum-v5 (1-D) it delayed the take-off
   # (docs/algorithm.md).
   actor_value_gradient: "auto"
-  # ... on every row of each batch (an int: that many evenly spaced rows). 64 rows trained at 0.99x
-  # SAC's throughput on HalfCheetah-v5 instead of 0.81x, but scored 2,640 at 50k on seeds 0-4 (every
-  # row: 3,612) (docs/algorithm.md).
+  # ... on every row of each batch (an int n: every k-th row, k = ceil(batch_size / n)). 64 rows
+  # trained at 0.99x SAC's throughput on HalfCheetah-v5 instead of 0.81x, but scored 2,640 at 50k
+  # on seeds 0-4 (every row: 3,612) (docs/algorithm.md).
   value_gradient_batch_size: null
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
