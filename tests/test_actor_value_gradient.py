@@ -74,10 +74,8 @@ def test_the_value_gradient_rows_are_evenly_spaced_through_the_batch(size, batch
 
 
 def test_training_runs_the_value_gradient_on_the_sub_batch_only(monkeypatch):
-    model = CriticPI2(
-        "MlpPolicy", "Pendulum-v1", reward_model="learned", actor_value_gradient=2.5, seed=0, **{**FAST, "batch_size": 32}
-    )
-    model.value_gradient_batch_size = 8
+    settings = {**FAST, "batch_size": 32, "actor_value_gradient": 2.5, "value_gradient_batch_size": 8}
+    model = CriticPI2("MlpPolicy", "Pendulum-v1", reward_model="learned", seed=0, **settings)
     seen = []
     model_q = model._model_q
 
