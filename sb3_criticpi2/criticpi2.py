@@ -214,14 +214,7 @@ class CriticPI2(OffPolicyAlgorithm):
         check_number("exploration_noise_beta", exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
-        if value_gradient_batch_size is not None and (
-            isinstance(value_gradient_batch_size, bool)
-            or not isinstance(value_gradient_batch_size, (int, np.integer))
-            or value_gradient_batch_size < 1
-        ):
-            raise ValueError(
-                f"value_gradient_batch_size must be a positive int or None (every row), got {value_gradient_batch_size!r}"
-            )
+        check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -377,8 +370,7 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         window = self.recent_window
-        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
-            raise ValueError(f"recent_window must be None or an integer >= 1 (env steps per env), got {window!r}")
+        check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)
         if not 0.0 <= self.recent_growth <= 1.0:
             raise ValueError(f"recent_growth must be in [0, 1], got {self.recent_growth!r}")
@@ -915,6 +907,17 @@ def check_number(name: str, value: Any, high: float = math.inf, meaning: str = "
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= high or math.isinf(value):
         allowed = "a number >= 0" if math.isinf(high) else f"a number in [0, {high:g}]"
         raise ValueError(f"{name} must be {allowed} ({meaning}), got {value!r}")
+
+
+def check_optional_count(name: str, value: Any, meaning: str = "") -> None:
+    """
+    :param name: the constructor argument, for the message
+    :param value: its value
+    :param meaning: what its values mean, for the message
+    :raises ValueError: unless ``value`` is None or an int >= 1 (not a bool)
+    """
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise ValueError(f"{name} must be a positive int or None ({meaning}), got {value!r}")
 
 
 def check_spaces(obs_space: spaces.Space, act_space: spaces.Space) -> None:
