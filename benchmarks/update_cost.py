@@ -62,10 +62,10 @@ def main() -> None:
     print(f"{args.env}, batch {model.batch_size}, medians of {args.repeats} turns of {args.updates} updates")
     print("| actor_value_gradient | value_gradient_batch_size | ms per update | against imitation only |\n|---|---|---|---|")
     for (alpha, size), values in times.items():
-        median = float(np.median(values))
-        name = "imitation only" if alpha == 0 else f"{alpha:g}, {'all' if size is None else size} rows"
+        median, size_text = float(np.median(values)), "all" if size is None else str(size)
+        name = "imitation only" if alpha == 0 else f"{alpha:g}, {size_text} rows"
         rows[name] = dict(ms_per_update=median, ratio=median / base, turns_ms=values)
-        print(f"| {alpha:g} | {'all' if size is None else size} | {median:.2f} | {median / base:.2f}x |")
+        print(f"| {alpha:g} | {size_text} | {median:.2f} | {median / base:.2f}x |")
     if args.output:
         write_results(args.output, dict(env=args.env, batch_size=model.batch_size, rows=rows))
 
