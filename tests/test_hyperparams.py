@@ -6,7 +6,7 @@ import yaml
 from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR, check_config, hyperparams_entry, register
 
-ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5")
+ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5", "Hopper-v5")  # the envs with entries
 FILES = sorted(HYPERPARAMS_DIR.glob("*.yml"))
 # ablation -> (the switch, its value there); criticpi2.yml has the other value
 ABLATED = {
@@ -98,5 +98,10 @@ def test_each_criticpi2_entry_builds_a_model(env_id):
     entry = yaml.safe_load((HYPERPARAMS_DIR / "criticpi2.yml").read_text())[env_id]
     params = preprocess_schedules({k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")})
     model = CriticPI2("MlpPolicy", env_id, **params)
-    expected = {"InvertedPendulum-v5": (0.5, 0.5), "InvertedDoublePendulum-v5": (0.1, 0.5)}[env_id]
-    assert (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0)) == pytest.approx(expected)
+    expected = {
+        "InvertedPendulum-v5": (0.5, 0.5, 0.99),
+        "InvertedDoublePendulum-v5": (0.1, 0.5, 0.99),
+        "Hopper-v5": (0.5, 0.5, 0.995),
+    }[env_id]
+    got = (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0), model.gamma)
+    assert got == pytest.approx(expected)

@@ -22,3 +22,8 @@ InvertedDoublePendulum-v5:
   recent_window: 1500
   recent_growth: 0.3
   vtrace_steps: 10
+
+Hopper-v5:
+  <<: *default
+  n_timesteps: 50000
+  gamma: 0.995
