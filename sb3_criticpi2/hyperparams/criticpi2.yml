@@ -97,6 +97,7 @@ Hopper-v5:
   n_timesteps: 50000
   # A longer discount than the rule's 0.99 for its 1000-step episodes: seeds 0-4 at 50k 3,008, 1,139,
   # 391, 477, 3,022 (mean 1,607) against 760, 529, 826, 333, 734 (636), higher on 4 of 5; with imitation
-  # only, 1,475 against 856; seeds 5-9 with it: 1,254. Not a default: InvertedPendulum-v5 takes off
-  # later with it and HalfCheetah-v5 and InvertedDoublePendulum-v5 gain nothing (docs/algorithm.md).
+  # only, 1,475 against 856; seeds 5-8: 1,346 against 1,312, a draw. Not a default:
+  # InvertedPendulum-v5 takes off later with it and HalfCheetah-v5 and InvertedDoublePendulum-v5
+  # gain nothing (docs/algorithm.md).
   gamma: 0.995
