@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import optuna
+import torch as th
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
@@ -336,4 +337,7 @@ def model_arguments(
         params.pop(zoo_key, None)
     if isinstance(params.get("train_freq"), list):
         params["train_freq"] = tuple(params["train_freq"])
+    for kwargs_key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(params.get(kwargs_key), str):  # Python source in the yaml, read as rl-zoo3 reads it
+            params[kwargs_key] = eval(params[kwargs_key], {"nn": th.nn, "th": th, "torch": th})
     return preprocess_schedules(params), None if n_timesteps is None else int(float(n_timesteps)), source

@@ -1,6 +1,7 @@
 import inspect
 
 import pytest
+import torch as th
 import yaml
 
 from sb3_criticpi2 import CriticPI2
@@ -105,3 +106,18 @@ def test_each_criticpi2_entry_builds_a_model(env_id):
     }[env_id]
     got = (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0), model.gamma)
     assert got == pytest.approx(expected)
+
+
+def test_policy_kwargs_written_as_python_in_a_yaml_reach_the_model(tmp_path):
+    # rl-zoo3 reads a policy_kwargs string as Python; the quickstart and the benchmark scripts must too.
+    from sb3_criticpi2.zoo import model_arguments
+
+    path = tmp_path / "criticpi2.yml"
+    path.write_text(
+        'Pendulum-v1:\n  policy: MlpPolicy\n  n_timesteps: 1000\n  policy_kwargs: "dict(net_arch=dict(reward=[64, 64]), activation_fn=nn.Tanh)"\n'
+    )
+    params, _, _ = model_arguments("criticpi2", "Pendulum-v1", config=str(path))
+    model = CriticPI2("MlpPolicy", "Pendulum-v1", **params)
+    layers = model.policy.reward_model.reward_net
+    assert [m.out_features for m in layers if isinstance(m, th.nn.Linear)] == [64, 64, 1]
+    assert isinstance(layers[1], th.nn.Tanh)
