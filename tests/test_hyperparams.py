@@ -93,19 +93,20 @@ def test_schedules_in_a_zoo_file():
 
 @pytest.mark.parametrize("env_id", ENVS)
 def test_each_criticpi2_entry_builds_a_model(env_id):
-    # The yaml as the zoo and the benchmarks read it: every value (schedules included) is accepted.
-    from sb3_criticpi2.zoo import preprocess_schedules
+    # The yaml as the zoo and the benchmarks read it: every value (schedules and policy_kwargs included) is accepted.
+    from sb3_criticpi2.zoo import model_arguments
 
-    entry = yaml.safe_load((HYPERPARAMS_DIR / "criticpi2.yml").read_text())[env_id]
-    params = preprocess_schedules({k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")})
+    params, _, _ = model_arguments("criticpi2", env_id)
     model = CriticPI2("MlpPolicy", env_id, **params)
     expected = {
-        "InvertedPendulum-v5": (0.5, 0.5, 0.99),
-        "InvertedDoublePendulum-v5": (0.1, 0.5, 0.99),
-        "Hopper-v5": (0.5, 0.5, 0.995),
+        "InvertedPendulum-v5": (0.5, 0.5, 0.99, None),
+        "InvertedDoublePendulum-v5": (0.1, 0.5, 0.99, None),
+        "Hopper-v5": (0.5, 0.5, 0.995, [128, 128, 1]),  # its entry's narrower reward and termination heads
     }[env_id]
+    heads = model.policy.reward_model
+    widths = None if heads is None else [m.out_features for m in heads.termination_net if isinstance(m, th.nn.Linear)]
     got = (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0), model.gamma)
-    assert got == pytest.approx(expected)
+    assert got == pytest.approx(expected[:3]) and widths == expected[3]
 
 
 def test_policy_kwargs_written_as_python_in_a_yaml_reach_the_model(tmp_path):
@@ -114,7 +115,8 @@ def test_policy_kwargs_written_as_python_in_a_yaml_reach_the_model(tmp_path):
 
     path = tmp_path / "criticpi2.yml"
     path.write_text(
-        'Pendulum-v1:\n  policy: MlpPolicy\n  n_timesteps: 1000\n  policy_kwargs: "dict(net_arch=dict(reward=[64, 64]), activation_fn=nn.Tanh)"\n'
+        "Pendulum-v1:\n  policy: MlpPolicy\n  n_timesteps: 1000\n"
+        '  policy_kwargs: "dict(net_arch=dict(reward=[64, 64]), activation_fn=nn.Tanh)"\n'
     )
     params, _, _ = model_arguments("criticpi2", "Pendulum-v1", config=str(path))
     model = CriticPI2("MlpPolicy", "Pendulum-v1", **params)

@@ -34,3 +34,4 @@ Hopper-v5:
   <<: *default
   n_timesteps: 50000
   gamma: 0.995
+  policy_kwargs: "dict(net_arch=dict(reward=[128, 128]))"
