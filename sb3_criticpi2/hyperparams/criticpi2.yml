@@ -104,6 +104,7 @@ Hopper-v5:
   # Reward and termination heads of 2x128 (the class defaults: 2x256): seeds 0-4 at 50k 3,087, 2,966,
   # 503, 2,658, 2,109 (mean 2,265) against the 1,607 above, higher on 4 of 5; training at 0.86x SAC's
   # throughput instead of 0.72x; seeds 5, 6: 654 and 2,066 against 1,503 and 3,075, lower on both
-  # (seeds 0-6: 2,006 against 1,802), so the return gain is not yet confirmed. Not a default: Reacher-v5 scored lower with them on 4 of 4 seeds and
-  # Pendulum-v1 fell below -250 more often; HalfCheetah-v5 drew (docs/experiments.md).
+  # (seeds 0-6: 2,006 against 1,802), so the return gain is not yet confirmed. Not a default:
+  # Reacher-v5 scored lower with them on 4 of 4 seeds and Pendulum-v1 fell below -250 more often;
+  # HalfCheetah-v5 drew (docs/experiments.md).
   policy_kwargs: "dict(net_arch=dict(reward=[128, 128]))"
