@@ -101,10 +101,10 @@ Hopper-v5:
   # InvertedPendulum-v5 takes off later with it and HalfCheetah-v5 and InvertedDoublePendulum-v5
   # gain nothing (docs/algorithm.md).
   gamma: 0.995
-  # Reward and termination heads of 2x128 (the class defaults: 2x256): seeds 0-4 at 50k 3,087, 2,966,
-  # 503, 2,658, 2,109 (mean 2,265) against the 1,607 above, higher on 4 of 5; training at 0.86x SAC's
-  # throughput instead of 0.72x; seeds 5, 6: 654 and 2,066 against 1,503 and 3,075, lower on both
-  # (seeds 0-6: 2,006 against 1,802), so the return gain is not yet confirmed. Not a default:
-  # Reacher-v5 scored lower with them on 4 of 4 seeds and Pendulum-v1 fell below -250 more often;
-  # HalfCheetah-v5 drew (docs/experiments.md).
+  # Reward and termination heads of 2x128 (the class defaults: 2x256): at 50k, seeds 0-4 3,087, 2,966,
+  # 503, 2,658, 2,109 (mean 2,265) against the 1,607 above, seeds 5-9 654, 2,066, 3,164, 1,965, 417
+  # (mean 1,653) against 1,503, 3,075, 477, 327, 886 (1,254): seeds 0-9 1,959 against 1,430, higher
+  # on 6 of 10, and 7 of 10 seeds hop (above 1,900) against 3; training at 0.86x SAC's throughput
+  # instead of 0.72x. Not a default: Reacher-v5 scored lower with them on 4 of 4 seeds and
+  # Pendulum-v1 fell below -250 more often; HalfCheetah-v5 drew (docs/experiments.md).
   policy_kwargs: "dict(net_arch=dict(reward=[128, 128]))"
