@@ -7,7 +7,7 @@ import yaml
 from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR, check_config, hyperparams_entry, register
 
-ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5", "Hopper-v5")  # the envs with entries
+ENVS = ("InvertedPendulum-v5", "InvertedDoublePendulum-v5", "Reacher-v5", "Hopper-v5")  # the envs with entries
 FILES = sorted(HYPERPARAMS_DIR.glob("*.yml"))
 # ablation -> (the switch, its value there); criticpi2.yml has the other value
 ABLATED = {
@@ -98,15 +98,17 @@ def test_each_criticpi2_entry_builds_a_model(env_id):
 
     params, _, _ = model_arguments("criticpi2", env_id)
     model = CriticPI2("MlpPolicy", env_id, **params)
-    expected = {
-        "InvertedPendulum-v5": (0.5, 0.5, 0.99, None),
-        "InvertedDoublePendulum-v5": (0.1, 0.5, 0.99, None),
-        "Hopper-v5": (0.5, 0.5, 0.995, [128, 128, 1]),  # its entry's narrower reward and termination heads
+    expected = {  # noise at the start, recent fraction, discount, termination head, horizon
+        "InvertedPendulum-v5": (0.5, 0.5, 0.99, None, 3),
+        "InvertedDoublePendulum-v5": (0.1, 0.5, 0.99, None, 3),
+        "Reacher-v5": (0.125, 0.5, 0.9, [256, 256, 1], 10),  # 50-step episodes; its entry's horizon
+        "Hopper-v5": (0.5, 0.5, 0.995, [128, 128, 1], 3),  # its entry's narrower reward and termination heads
     }[env_id]
     heads = model.policy.reward_model
     widths = None if heads is None else [m.out_features for m in heads.termination_net if isinstance(m, th.nn.Linear)]
     got = (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0), model.gamma)
     assert got == pytest.approx(expected[:3]) and widths == expected[3]
+    assert model.policy.planner_config.horizon == expected[4]
 
 
 def test_policy_kwargs_written_as_python_in_a_yaml_reach_the_model(tmp_path):

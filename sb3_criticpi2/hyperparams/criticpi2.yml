@@ -92,6 +92,18 @@ InvertedDoublePendulum-v5:
   # 10-step critic targets: 4 of 5 seeds >= 9,300 within 5,000 steps (5-step: 3 of 5).
   vtrace_steps: 10
 
+Reacher-v5:
+  <<: *default
+  n_timesteps: 20000
+  # Ten imagined steps instead of 3, as many as the discount's effective horizon here (0.9):
+  # seeds 0-4 at 20k -3.9, -4.0, -4.7, -4.6, -4.9 (mean -4.4) against -5.6, -4.6, -4.9, -5.5, -6.0
+  # (-5.3), higher on 5 of 5; the mean below SAC's at 8 of 20 evaluations instead of 12; seeds 5-9
+  # -4.7, -4.0, -3.4, -5.1, -5.5 (-4.5) against -5.2, -4.7, -7.3, -6.4, -4.9 (-5.7), higher on 4 of
+  # 5. Training at 0.77x SAC's throughput instead of 0.92x (planning costs 3.3x).
+  # Not a default: in training, horizon 10 cost InvertedDoublePendulum-v5 its balance, Pendulum-v1
+  # its swing-up and HalfCheetah-v5 its returns (docs/experiments.md).
+  horizon: 10
+
 Hopper-v5:
   <<: *default
   n_timesteps: 50000

@@ -24,6 +24,11 @@ InvertedDoublePendulum-v5:
   recent_growth: 0.3
   vtrace_steps: 10
 
+Reacher-v5:
+  <<: *default
+  n_timesteps: 20000
+  horizon: 10
+
 Hopper-v5:
   <<: *default
   n_timesteps: 50000
