@@ -1,7 +1,7 @@
 """
 Cost of one training update: milliseconds per ``train`` update step of Critic PI2 with imitation only
-and with the actor's value gradient on all rows or on a sub-batch, in one process with
-``torch.set_num_threads(1)``.
+and with the actor's value gradient on all rows, on a sub-batch or on every d-th update
+(``value_gradient_delay``), in one process with ``torch.set_num_threads(1)``.
 
 A model with the class defaults collects ``--fill`` env steps; then the settings take turns running
 ``--updates`` updates on the same replay data, ``--repeats`` times, and the table gives the median of
@@ -42,30 +42,37 @@ def main() -> None:
         default=[None, 64, 32],
         help="value_gradient_batch_size values (all: every row)",
     )
+    parser.add_argument("--delays", nargs="*", type=int, default=[2], help="value_gradient_delay values (on every row)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", default=None, help="write the table as JSON here")
     args = parser.parse_args()
     th.set_num_threads(1)
     model = CriticPI2("MlpPolicy", gym.make(args.env), seed=args.seed)
     model.learn(args.fill)
-    # (alpha, value_gradient_batch_size): imitation only first, then the value gradient per sub-batch
-    settings = [(0.0, None)] + [(VALUE_GRADIENT_WEIGHT, size) for size in args.sub_batches]
-    times: dict[tuple[float, int | None], list[float]] = {s: [] for s in settings}
+    # (alpha, value_gradient_batch_size, value_gradient_delay): imitation only first, then the value
+    # gradient per sub-batch, then per delay
+    settings = [(0.0, None, 1)] + [(VALUE_GRADIENT_WEIGHT, size, 1) for size in args.sub_batches]
+    settings += [(VALUE_GRADIENT_WEIGHT, None, delay) for delay in args.delays]
+    times: dict[tuple[float, int | None, int], list[float]] = {s: [] for s in settings}
     for _ in range(args.repeats):
-        for alpha, size in settings:
-            model.actor_value_gradient, model.value_gradient_batch_size = alpha, size
+        for setting in settings:
+            model.actor_value_gradient, model.value_gradient_batch_size, model.value_gradient_delay = setting
             start = time.perf_counter()
             model.train(args.updates, model.batch_size)
-            times[(alpha, size)].append(1000.0 * (time.perf_counter() - start) / args.updates)
+            times[setting].append(1000.0 * (time.perf_counter() - start) / args.updates)
     base = float(np.median(times[settings[0]]))
     rows = {}
     print(f"{args.env}, batch {model.batch_size}, medians of {args.repeats} turns of {args.updates} updates")
-    print("| actor_value_gradient | value_gradient_batch_size | ms per update | against imitation only |\n|---|---|---|---|")
-    for (alpha, size), values in times.items():
+    print(
+        "| actor_value_gradient | value_gradient_batch_size | value_gradient_delay | ms per update "
+        "| against imitation only |\n|---|---|---|---|---|"
+    )
+    for (alpha, size, delay), values in times.items():
         median, size_text = float(np.median(values)), "all" if size is None else str(size)
         name = "imitation only" if alpha == 0 else f"{alpha:g}, {size_text} rows"
+        name += f", every {delay} updates" if delay > 1 else ""
         rows[name] = dict(ms_per_update=median, ratio=median / base, turns_ms=values)
-        print(f"| {alpha:g} | {size_text} | {median:.2f} | {median / base:.2f}x |")
+        print(f"| {alpha:g} | {size_text} | {delay} | {median:.2f} | {median / base:.2f}x |")
     if args.output:
         write_results(args.output, dict(env=args.env, batch_size=model.batch_size, rows=rows))
 

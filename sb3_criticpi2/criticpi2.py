@@ -105,6 +105,9 @@ class CriticPI2(OffPolicyAlgorithm):
         every k-th with ``k = ceil(batch_size / value_gradient_batch_size)`` (each row costs the model,
         reward and critic a forward and a backward pass); None (default) or at least ``batch_size``:
         every row
+    :param value_gradient_delay: run the value gradient on every ``d``-th update only, at ``d`` times
+        its weight, so that it keeps its share of the actor's gradient at ``1 / d`` of its cost (TD3's
+        ``policy_delay`` in spirit; the imitation runs on every update). 1 (default): every update
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -178,6 +181,7 @@ class CriticPI2(OffPolicyAlgorithm):
         train_actor: bool = True,
         actor_value_gradient: float | str = "auto",
         value_gradient_batch_size: int | None = None,
+        value_gradient_delay: int = 1,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -215,6 +219,9 @@ class CriticPI2(OffPolicyAlgorithm):
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
+        if value_gradient_delay is None:
+            raise ValueError("value_gradient_delay must be a positive int (1: every update), got None")
+        check_optional_count("value_gradient_delay", value_gradient_delay, meaning="1: every update")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -256,6 +263,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.train_actor = train_actor
         self.actor_value_gradient = actor_value_gradient
         self.value_gradient_batch_size = value_gradient_batch_size
+        self.value_gradient_delay = value_gradient_delay
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
@@ -667,7 +675,7 @@ class CriticPI2(OffPolicyAlgorithm):
         recent_fraction = self._scheduled("recent_fraction", self.recent_fraction_schedule, high=1.0)
         if window is not None:
             self.logger.record("train/recent_fraction", recent_fraction)
-        for _ in range(gradient_steps):
+        for step in range(gradient_steps):
             seq = self.replay_buffer.sample_sequences(
                 batch_size, self.vtrace_steps, self._vec_normalize_env, window, recent_fraction
             )
@@ -694,14 +702,16 @@ class CriticPI2(OffPolicyAlgorithm):
             if self.train_actor:
                 actor_action = policy.actor(obs0)  # (B, A)
                 actor_loss = F.mse_loss(actor_action, seq.expert_actions[:, 0])
-                if self.actor_value_gradient > 0:
+                delay = self.value_gradient_delay
+                if self.actor_value_gradient > 0 and (self._n_updates + step) % delay == 0:
                     # Also climb Q(s, pi(s)) = r + gamma (1 - done) V(s') through the model (the networks
                     # other than the actor held fixed), scaled as TD3+BC does: alpha / mean |Q|.
                     # On every k-th row (k = ceil(B / value_gradient_batch_size)), so that a recent window's
-                    # share of the batch is kept.
+                    # share of the batch is kept; on every d-th update at d times the weight.
                     rows = self._value_gradient_rows(batch)
                     q = self._model_q(obs0[rows], actor_action[rows])  # (B / k,)
-                    actor_loss = actor_loss - self.actor_value_gradient * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
+                    weight = delay * self.actor_value_gradient
+                    actor_loss = actor_loss - weight * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
                     logs.setdefault("actor_q", []).append(q.mean().item())
                 loss = loss + actor_loss
                 logs["actor_loss"].append(actor_loss.item())

@@ -93,3 +93,41 @@ def test_training_runs_the_value_gradient_on_the_sub_batch_only(monkeypatch):
 def test_a_bad_value_gradient_batch_size_is_refused_before_the_env_is_made(size):
     with pytest.raises(ValueError, match="value_gradient_batch_size must be a positive int or None"):
         CriticPI2("MlpPolicy", "NoSuchEnv-v0", value_gradient_batch_size=size)
+
+
+def test_a_delayed_value_gradient_runs_on_every_dth_update_counted_across_rounds(monkeypatch):
+    # 5 updates a round, d = 3: the global updates 0, 3, 6, 9, ... run it, whatever round they fall in.
+    settings = {**FAST, "actor_value_gradient": 2.5, "value_gradient_delay": 3}
+    model = CriticPI2("MlpPolicy", "Pendulum-v1", reward_model="learned", seed=0, **settings)
+    seen = []
+    model_q = model._model_q
+
+    def spy(obs, action):
+        seen.append(model._n_updates)
+        return model_q(obs, action)
+
+    monkeypatch.setattr(model, "_model_q", spy)
+    model.learn(200)  # 3 rounds of 5 updates: 15 updates
+    assert model._n_updates == 15
+    assert seen == [0, 0, 5, 5, 10]  # rounds starting at 0, 5, 10 hold updates 0, 3 | 6, 9 | 12
+
+
+def test_a_delayed_value_gradient_weighs_d_times_as_much_when_it_runs():
+    # The first update runs the term: with d = 2 it moves the actor as alpha = 5 on every update does.
+    def actor_after_one_update(alpha: float, delay: int) -> list[th.Tensor]:
+        settings = {**FAST, "gradient_steps": 1, "actor_value_gradient": alpha, "value_gradient_delay": delay}
+        model = CriticPI2("MlpPolicy", "Pendulum-v1", reward_model="learned", seed=0, **settings)
+        model.learn(51)
+        assert model._n_updates == 1
+        return [p.detach().clone() for p in model.policy.actor.parameters()]
+
+    delayed, doubled, single = actor_after_one_update(2.5, 2), actor_after_one_update(5.0, 1), actor_after_one_update(2.5, 1)
+    for a, b in zip(delayed, doubled, strict=True):
+        th.testing.assert_close(a, b)
+    assert any(not th.allclose(a, b) for a, b in zip(delayed, single, strict=True))
+
+
+@pytest.mark.parametrize("delay", [0, -1, 1.5, "2", True, None])
+def test_a_bad_value_gradient_delay_is_refused_before_the_env_is_made(delay):
+    with pytest.raises(ValueError, match="value_gradient_delay must be a positive int"):
+        CriticPI2("MlpPolicy", "NoSuchEnv-v0", value_gradient_delay=delay)

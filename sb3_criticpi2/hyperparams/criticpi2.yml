@@ -40,6 +40,9 @@ default: &default
   # trained at 0.99x SAC's throughput on HalfCheetah-v5 instead of 0.81x, but scored 2,640 at 50k
   # on seeds 0-4 (every row: 3,612) (docs/algorithm.md).
   value_gradient_batch_size: null
+  # ... on every update (an int d: every d-th update at d times the weight). An update with it costs
+  # 20.1 ms on HalfCheetah-v5, 16.9 with d = 2, 13.9 without it (docs/experiments.md).
+  value_gradient_delay: 1
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
   # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
