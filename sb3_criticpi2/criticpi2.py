@@ -219,9 +219,8 @@ class CriticPI2(OffPolicyAlgorithm):
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
-        if value_gradient_delay is None:
-            raise ValueError("value_gradient_delay must be a positive int (1: every update), got None")
-        check_optional_count("value_gradient_delay", value_gradient_delay, meaning="1: every update")
+        if isinstance(value_gradient_delay, bool) or not isinstance(value_gradient_delay, int) or value_gradient_delay < 1:
+            raise ValueError(f"value_gradient_delay must be a positive int (1: every update), got {value_gradient_delay!r}")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
