@@ -41,7 +41,7 @@ default: &default
   # on seeds 0-4 (every row: 3,612) (docs/algorithm.md).
   value_gradient_batch_size: null
   # ... on every update (an int d: every d-th update at d times the weight). An update with it costs
-  # 20.1 ms on HalfCheetah-v5, 16.9 with d = 2, 13.9 without it. With d = 2, seeds 0-4: HalfCheetah-v5
+  # 23.9 ms on HalfCheetah-v5, 20.2 with d = 2, 16.2 without it. With d = 2, seeds 0-4: HalfCheetah-v5
   # 4,772 at 50k against 3,612, but Reacher-v5's entry -5.4 against -4.4 (docs/algorithm.md).
   value_gradient_delay: 1
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
