@@ -219,8 +219,7 @@ class CriticPI2(OffPolicyAlgorithm):
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
-        if isinstance(value_gradient_delay, bool) or not isinstance(value_gradient_delay, int) or value_gradient_delay < 1:
-            raise ValueError(f"value_gradient_delay must be a positive int (1: every update), got {value_gradient_delay!r}")
+        check_count("value_gradient_delay", value_gradient_delay, meaning="1: every update")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -918,6 +917,22 @@ def check_number(name: str, value: Any, high: float = math.inf, meaning: str = "
         raise ValueError(f"{name} must be {allowed} ({meaning}), got {value!r}")
 
 
+def is_count(value: Any) -> bool:
+    """:return: whether ``value`` is an int >= 1 (not a bool)"""
+    return not isinstance(value, bool) and isinstance(value, int) and value >= 1
+
+
+def check_count(name: str, value: Any, meaning: str = "") -> None:
+    """
+    :param name: the constructor argument, for the message
+    :param value: its value
+    :param meaning: what its values mean, for the message
+    :raises ValueError: unless ``value`` is an int >= 1 (not a bool)
+    """
+    if not is_count(value):
+        raise ValueError(f"{name} must be a positive int ({meaning}), got {value!r}")
+
+
 def check_optional_count(name: str, value: Any, meaning: str = "") -> None:
     """
     :param name: the constructor argument, for the message
@@ -925,7 +940,7 @@ def check_optional_count(name: str, value: Any, meaning: str = "") -> None:
     :param meaning: what its values mean, for the message
     :raises ValueError: unless ``value`` is None or an int >= 1 (not a bool)
     """
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+    if value is not None and not is_count(value):
         raise ValueError(f"{name} must be a positive int or None ({meaning}), got {value!r}")
 
 
