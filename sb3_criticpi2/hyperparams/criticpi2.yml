@@ -40,10 +40,12 @@ default: &default
   # trained at 0.99x SAC's throughput on HalfCheetah-v5 instead of 0.81x, but scored 2,640 at 50k
   # on seeds 0-4 (every row: 3,612) (docs/algorithm.md).
   value_gradient_batch_size: null
-  # ... on every update (an int d: every d-th update at d times the weight). An update with it costs
-  # 23.9 ms on HalfCheetah-v5, 20.2 with d = 2, 16.2 without it. With d = 2, seeds 0-4: HalfCheetah-v5
-  # 4,772 at 50k against 3,612, but Reacher-v5's entry -5.4 against -4.4 (docs/algorithm.md).
-  value_gradient_delay: 1
+  # ... on every other update at twice the weight where the action has three or more dimensions, on
+  # every update below (an int d: every d-th update at d times the weight). An update costs 20.2 ms
+  # instead of 23.9 on HalfCheetah-v5 (imitation only: 16.2). Seeds 0-4 at 50k: HalfCheetah-v5 (6-D)
+  # 4,772 against 3,612, higher on 4 of 5; Hopper-v5's entry (3-D) 2,200 against 2,265, a draw. On
+  # Reacher-v5 (2-D) its entry scored -5.4 against -4.4, lower on 4 of 5 (docs/algorithm.md).
+  value_gradient_delay: "auto"
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
   # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
