@@ -124,6 +124,6 @@ Hopper-v5:
   # (mean 1,653) against 1,503, 3,075, 477, 327, 886 (1,254): seeds 0-9 1,959 against 1,430, higher
   # on 6 of 10, and 7 of 10 seeds hop (above 1,900) against 3; training at 0.86x SAC's throughput
   # instead of 0.72x (with the value gradient on every other update, the default since: 0.92x against
-  # 0.87x, measured one after the other). Not a default: Reacher-v5 scored lower with them on 4 of 4 seeds and
-  # Pendulum-v1 fell below -250 more often; HalfCheetah-v5 drew (docs/experiments.md).
+  # 0.87x, measured one after the other). Not a default: Reacher-v5 scored lower with them on 4 of 4
+  # seeds and Pendulum-v1 fell below -250 more often; HalfCheetah-v5 drew (docs/experiments.md).
   policy_kwargs: "dict(net_arch=dict(reward=[128, 128]))"
