@@ -30,10 +30,12 @@ weight, where the action has three or more dimensions, and on every update other
 
 It keeps the term's share of the actor's gradient at half its cost: an update costs 20.2 ms instead
 of 23.9 on HalfCheetah-v5 and 22.3 instead of 25.5 on Hopper-v5 (``benchmarks/update_cost.py``).
-Seeds 0-4 at the budget's end, ``d = 2`` against every update (docs/algorithm.md):
+At the budget's end, ``d = 2`` against every update (docs/algorithm.md), draws at less cost on
+three or more dimensions:
 
-- HalfCheetah-v5 (6 dimensions): 4,772 against 3,612, higher on 4 of 5;
-- Hopper-v5 (3), its entry: 2,200 against 2,265, higher on 3 of 5, a draw;
+- HalfCheetah-v5 (6 dimensions): seeds 0-4 4,772 against 3,612, seeds 5-9 2,762 against 3,557;
+  seeds 0-9 3,767 against 3,585, higher on 7 of 10;
+- Hopper-v5 (3), its entry: seeds 0-4 2,200 against 2,265, higher on 3 of 5;
 - Reacher-v5 (2), its entry: -5.4 against -4.4, lower on 4 of 5, hence every update below three.
 """
 

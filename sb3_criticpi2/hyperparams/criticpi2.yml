@@ -42,9 +42,10 @@ default: &default
   value_gradient_batch_size: null
   # ... on every other update at twice the weight where the action has three or more dimensions, on
   # every update below (an int d: every d-th update at d times the weight). An update costs 20.2 ms
-  # instead of 23.9 on HalfCheetah-v5 (imitation only: 16.2). Seeds 0-4 at 50k: HalfCheetah-v5 (6-D)
-  # 4,772 against 3,612, higher on 4 of 5; Hopper-v5's entry (3-D) 2,200 against 2,265, a draw. On
-  # Reacher-v5 (2-D) its entry scored -5.4 against -4.4, lower on 4 of 5 (docs/algorithm.md).
+  # instead of 23.9 on HalfCheetah-v5 (imitation only: 16.2). At 50k: HalfCheetah-v5 (6-D) seeds 0-4
+  # 4,772 against 3,612, seeds 5-9 2,762 against 3,557, seeds 0-9 3,767 against 3,585, higher on 7 of
+  # 10; Hopper-v5's entry (3-D) seeds 0-4 2,200 against 2,265, higher on 3 of 5: draws at less cost.
+  # On Reacher-v5 (2-D) its entry scored -5.4 against -4.4, lower on 4 of 5 (docs/algorithm.md).
   value_gradient_delay: "auto"
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
