@@ -41,7 +41,7 @@ three or more dimensions:
 
 # alpha where the action has two or more dimensions (HalfCheetah-v5, seeds 0-4, docs/experiments.md).
 VALUE_GRADIENT_WEIGHT = 2.5
-# d where the action has three or more dimensions (HalfCheetah-v5 and Hopper-v5, seeds 0-4).
+# d where the action has three or more dimensions (HalfCheetah-v5 seeds 0-9 and Hopper-v5 seeds 0-4 drew at less cost).
 VALUE_GRADIENT_DELAY = 2
 
 
