@@ -29,7 +29,7 @@ from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
-from sb3_criticpi2.value_gradient import value_gradient_delay_for_action_dim, value_gradient_for_action_dim
+from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
 from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets, sequence_values, vtrace_targets
 
 SelfCriticPI2 = TypeVar("SelfCriticPI2", bound="CriticPI2")
@@ -107,9 +107,7 @@ class CriticPI2(OffPolicyAlgorithm):
         every row
     :param value_gradient_delay: run the value gradient on every ``d``-th update only, at ``d`` times
         its weight, so that it keeps its share of the actor's gradient at ``1 / d`` of its cost (TD3's
-        ``policy_delay`` in spirit; the imitation runs on every update). 1: every update. ``"auto"``
-        (default): from the action dimension, 1 for one or two dimensions and 2 for more
-        (:mod:`sb3_criticpi2.value_gradient`)
+        ``policy_delay`` in spirit; the imitation runs on every update). 1 (default): every update
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -183,7 +181,7 @@ class CriticPI2(OffPolicyAlgorithm):
         train_actor: bool = True,
         actor_value_gradient: float | str = "auto",
         value_gradient_batch_size: int | None = None,
-        value_gradient_delay: int | str = "auto",
+        value_gradient_delay: int = 1,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -221,8 +219,7 @@ class CriticPI2(OffPolicyAlgorithm):
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
-        if value_gradient_delay != "auto":
-            check_count("value_gradient_delay", value_gradient_delay, meaning="1: every update, or 'auto'")
+        check_count("value_gradient_delay", value_gradient_delay, meaning="1: every update")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -376,10 +373,6 @@ class CriticPI2(OffPolicyAlgorithm):
             self.actor_value_gradient = value_gradient_for_action_dim(int(np.prod(self.action_space.shape)))
             if self.verbose >= 1:
                 print(f"CriticPI2: actor_value_gradient = {self.actor_value_gradient:g} from the action dimension")
-        if isinstance(self.value_gradient_delay, str):  # "auto", checked in __init__
-            self.value_gradient_delay = value_gradient_delay_for_action_dim(int(np.prod(self.action_space.shape)))
-            if self.verbose >= 1:
-                print(f"CriticPI2: value_gradient_delay = {self.value_gradient_delay} from the action dimension")
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         window = self.recent_window

@@ -3,7 +3,6 @@ import torch as th
 from fast_settings import FAST
 
 from sb3_criticpi2 import CriticPI2
-from sb3_criticpi2.value_gradient import value_gradient_delay_for_action_dim
 
 
 def test_model_q_is_the_one_step_model_return_and_moves_only_the_actor():
@@ -128,22 +127,7 @@ def test_a_delayed_value_gradient_weighs_d_times_as_much_when_it_runs():
     assert any(not th.allclose(a, b) for a, b in zip(delayed, single, strict=True))
 
 
-@pytest.mark.parametrize(("action_dim", "expected"), [(1, 1), (2, 1), (3, 2), (6, 2), (17, 2)])
-def test_the_auto_delay_is_every_update_below_three_action_dimensions(action_dim, expected):
-    assert value_gradient_delay_for_action_dim(action_dim) == expected
-
-
-@pytest.mark.parametrize(("env_id", "expected"), [("Reacher-v5", 1), ("Hopper-v5", 2)])
-def test_the_auto_delay_follows_the_env_and_is_saved_as_a_number(env_id, expected, tmp_path):
-    # The default: every update for Reacher's two action dimensions, every other one for Hopper's three.
-    model = CriticPI2("MlpPolicy", env_id, reward_model="learned", seed=0, **FAST)
-    assert model.value_gradient_delay == expected
-    model.save(tmp_path / "model")
-    assert CriticPI2.load(tmp_path / "model").value_gradient_delay == expected
-    assert CriticPI2("MlpPolicy", env_id, value_gradient_delay=1, **FAST).value_gradient_delay == 1
-
-
-@pytest.mark.parametrize("delay", [0, -1, 1.5, "2", "every", True, None])
+@pytest.mark.parametrize("delay", [0, -1, 1.5, "2", True, None])
 def test_a_bad_value_gradient_delay_is_refused_before_the_env_is_made(delay):
-    with pytest.raises(ValueError, match=r"value_gradient_delay must be a positive int \(1: every update, or 'auto'\)"):
+    with pytest.raises(ValueError, match="value_gradient_delay must be a positive int"):
         CriticPI2("MlpPolicy", "NoSuchEnv-v0", value_gradient_delay=delay)

@@ -40,13 +40,12 @@ default: &default
   # trained at 0.99x SAC's throughput on HalfCheetah-v5 instead of 0.81x, but scored 2,640 at 50k
   # on seeds 0-4 (every row: 3,612) (docs/algorithm.md).
   value_gradient_batch_size: null
-  # ... on every other update at twice the weight where the action has three or more dimensions, on
-  # every update below (an int d: every d-th update at d times the weight). An update costs 20.2 ms
-  # instead of 23.9 on HalfCheetah-v5 (imitation only: 16.2). At 50k: HalfCheetah-v5 (6-D) seeds 0-4
-  # 4,772 against 3,612, seeds 5-9 2,762 against 3,557, seeds 0-9 3,767 against 3,585, higher on 7 of
-  # 10; Hopper-v5's entry (3-D) seeds 0-4 2,200 against 2,265, higher on 3 of 5: draws at less cost.
-  # On Reacher-v5 (2-D) its entry scored -5.4 against -4.4, lower on 4 of 5 (docs/algorithm.md).
-  value_gradient_delay: "auto"
+  # ... on every update (an int d: every d-th update at d times the weight). An update with it costs
+  # 23.9 ms on HalfCheetah-v5, 20.2 with d = 2, 16.2 without it. With d = 2 at the budget's end:
+  # HalfCheetah-v5 seeds 0-9 3,767 against 3,585 (seeds 5-9 2,762 against 3,557), Hopper-v5's entry
+  # seeds 0-8 1,506 against 2,352 (lower on 6 of 9), Reacher-v5's entry seeds 0-4 -5.4 against -4.4
+  # (docs/algorithm.md).
+  value_gradient_delay: 1
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
   # InvertedPendulum-v5's lean-and-drift habit (pole held at a constant tilt, cart accelerating into
@@ -124,7 +123,6 @@ Hopper-v5:
   # 503, 2,658, 2,109 (mean 2,265) against the 1,607 above, seeds 5-9 654, 2,066, 3,164, 1,965, 417
   # (mean 1,653) against 1,503, 3,075, 477, 327, 886 (1,254): seeds 0-9 1,959 against 1,430, higher
   # on 6 of 10, and 7 of 10 seeds hop (above 1,900) against 3; training at 0.86x SAC's throughput
-  # instead of 0.72x (with the value gradient on every other update, the default since: 0.92x against
-  # 0.87x, measured one after the other). Not a default: Reacher-v5 scored lower with them on 4 of 4
-  # seeds and Pendulum-v1 fell below -250 more often; HalfCheetah-v5 drew (docs/experiments.md).
+  # instead of 0.72x. Not a default: Reacher-v5 scored lower with them on 4 of 4 seeds and
+  # Pendulum-v1 fell below -250 more often; HalfCheetah-v5 drew (docs/experiments.md).
   policy_kwargs: "dict(net_arch=dict(reward=[128, 128]))"
