@@ -108,6 +108,9 @@ class CriticPI2(OffPolicyAlgorithm):
     :param value_gradient_delay: run the value gradient on every ``d``-th update only, at ``d`` times
         its weight, so that it keeps its share of the actor's gradient at ``1 / d`` of its cost (TD3's
         ``policy_delay`` in spirit; the imitation runs on every update). 1 (default): every update
+    :param model_delay: train the dynamics model and the learned reward and termination heads on every
+        ``d``-th update only; the actor and the critic train on every update (TD3's ``policy_delay``,
+        turned to the model). 1 (default): every update
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -182,6 +185,7 @@ class CriticPI2(OffPolicyAlgorithm):
         actor_value_gradient: float | str = "auto",
         value_gradient_batch_size: int | None = None,
         value_gradient_delay: int = 1,
+        model_delay: int = 1,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -220,6 +224,7 @@ class CriticPI2(OffPolicyAlgorithm):
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
         check_count("value_gradient_delay", value_gradient_delay, meaning="1: every update")
+        check_count("model_delay", model_delay, meaning="1: every update")
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -262,6 +267,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.actor_value_gradient = actor_value_gradient
         self.value_gradient_batch_size = value_gradient_batch_size
         self.value_gradient_delay = value_gradient_delay
+        self.model_delay = model_delay
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
@@ -682,19 +688,22 @@ class CriticPI2(OffPolicyAlgorithm):
             obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)
             batch, n = seq.mask.shape
 
-            # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed.
-            dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
-            loss = dynamics_loss
-            logs["dynamics_loss"].append(dynamics_loss.item())
-            if policy.reward_model is not None:
-                reward_loss, termination_loss = policy.reward_model.loss(
-                    obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
-                )
-                loss = loss + reward_loss
-                logs["reward_loss"].append(reward_loss.item())
-                if termination_loss is not None:
-                    loss = loss + termination_loss
-                    logs["termination_loss"].append(termination_loss.item())
+            # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed. On
+            # every d-th update (``model_delay``), counted across rounds.
+            losses: list[th.Tensor] = []
+            if (self._n_updates + step) % self.model_delay == 0:
+                dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
+                losses.append(dynamics_loss)
+                logs["dynamics_loss"].append(dynamics_loss.item())
+                if policy.reward_model is not None:
+                    reward_loss, termination_loss = policy.reward_model.loss(
+                        obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
+                    )
+                    losses.append(reward_loss)
+                    logs["reward_loss"].append(reward_loss.item())
+                    if termination_loss is not None:
+                        losses.append(termination_loss)
+                        logs["termination_loss"].append(termination_loss.item())
 
             # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
             if self.train_actor:
@@ -711,7 +720,7 @@ class CriticPI2(OffPolicyAlgorithm):
                     weight = delay * self.actor_value_gradient
                     actor_loss = actor_loss - weight * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
                     logs.setdefault("actor_q", []).append(q.mean().item())
-                loss = loss + actor_loss
+                losses.append(actor_loss)
                 logs["actor_loss"].append(actor_loss.item())
 
             # Critic: V-trace targets (eq. 15) over the sequence; target policy per ``vtrace_target``.
@@ -744,10 +753,13 @@ class CriticPI2(OffPolicyAlgorithm):
                         )
                 predicted = policy.critic(obs0)
                 critic_loss = F.mse_loss(predicted, targets)
-                loss = loss + critic_loss
+                losses.append(critic_loss)
                 logs["critic_loss"].append(critic_loss.item())
                 logs["value"].append(predicted.mean().item())
 
+            if not losses:  # a delayed model with neither actor nor critic to train
+                continue
+            loss = sum(losses[1:], losses[0])  # (), the left-to-right sum
             if not th.isfinite(loss):
                 raise RuntimeError(
                     f"CriticPI2: a training loss became non-finite at {self.num_timesteps} env steps "
