@@ -50,7 +50,7 @@ default: &default
   # d-th update only; the actor and critic on every one). With d = 2 an update costs 15 % less and
   # Hopper-v5's entry trains at 0.99x SAC's throughput instead of 0.88x, but HalfCheetah-v5 seeds 0-2
   # ended at 4,582, 3,420, 1,155 against 5,183, 3,706, 5,380 (lower on 3 of 3) and Hopper-v5's entry
-  # seeds 0-4 at a mean of 2,150 against 2,265 (docs/experiments.md).
+  # seeds 0-6 at a mean of 1,780 against 2,006, higher on 3 of 7 (docs/experiments.md).
   model_delay: 1
   # Exploration noise from the episode limit T: 0.5 * min(1, T / 200) falling linearly to 0 over the
   # run (0.5 on 200-step and longer episodes, 0.125 on Reacher's 50). More early exploration breaks
