@@ -680,6 +680,7 @@ class CriticPI2(OffPolicyAlgorithm):
         if window is not None:
             self.logger.record("train/recent_fraction", recent_fraction)
         for step in range(gradient_steps):
+            update = self._n_updates + step  # counted across rounds, for the delays
             seq = self.replay_buffer.sample_sequences(
                 batch_size, self.vtrace_steps, self._vec_normalize_env, window, recent_fraction
             )
@@ -689,9 +690,9 @@ class CriticPI2(OffPolicyAlgorithm):
             batch, n = seq.mask.shape
 
             # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed. On
-            # every d-th update (``model_delay``), counted across rounds.
+            # every d-th update (``model_delay``).
             losses: list[th.Tensor] = []
-            if (self._n_updates + step) % self.model_delay == 0:
+            if update % self.model_delay == 0:
                 dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
                 losses.append(dynamics_loss)
                 logs["dynamics_loss"].append(dynamics_loss.item())
@@ -710,7 +711,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 actor_action = policy.actor(obs0)  # (B, A)
                 actor_loss = F.mse_loss(actor_action, seq.expert_actions[:, 0])
                 delay = self.value_gradient_delay
-                if self.actor_value_gradient > 0 and (self._n_updates + step) % delay == 0:
+                if self.actor_value_gradient > 0 and update % delay == 0:
                     # Also climb Q(s, pi(s)) = r + gamma (1 - done) V(s') through the model (the networks
                     # other than the actor held fixed), scaled as TD3+BC does: alpha / mean |Q|.
                     # On every k-th row (k = ceil(B / value_gradient_batch_size)), so that a recent window's
