@@ -26,7 +26,7 @@ from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
 from sb3_criticpi2.colored_noise import ColoredNoise
 from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_limit
 from sb3_criticpi2.exploration import exploration_noise_for_limit
-from sb3_criticpi2.planner import PlannerConfig
+from sb3_criticpi2.planner import PlannerConfig, imagine_returns
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
 from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
@@ -111,6 +111,12 @@ class CriticPI2(OffPolicyAlgorithm):
     :param model_delay: train the dynamics model and the learned reward and termination heads on every
         ``d``-th update only; the actor and the critic train on every update (TD3's ``policy_delay``,
         turned to the model). 1 (default): every update
+    :param value_expansion: critic targets from ``k`` imagined steps instead of the replay sequence:
+        from each batch state the actor's mean action runs ``k`` steps through the dynamics model, with
+        the known or learned rewards and terminations, bootstrapped by the target critic (eq. 13 with
+        the actor's actions; model-based value expansion, Feinberg et al. 2018). The critic then values
+        the actor, not the exploring behaviour that collected the data. 0 (default): the data's V-trace
+        targets (eq. 15)
     :param actor_std: the actor's fixed sigma, in the normalised action box
     :param exploration_noise: std of the Gaussian noise added to the expert action during training, in
         the normalised action box; a float, or a schedule of the remaining progress (1 at the start of
@@ -186,6 +192,7 @@ class CriticPI2(OffPolicyAlgorithm):
         value_gradient_batch_size: int | None = None,
         value_gradient_delay: int = 1,
         model_delay: int = 1,
+        value_expansion: int = 0,
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
@@ -225,6 +232,10 @@ class CriticPI2(OffPolicyAlgorithm):
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
         check_count("value_gradient_delay", value_gradient_delay, meaning="1: every update")
         check_count("model_delay", model_delay, meaning="1: every update")
+        if not (is_count(value_expansion) or (type(value_expansion) is int and value_expansion == 0)):
+            raise ValueError(
+                f"value_expansion must be an int >= 0 (imagined steps; 0: the data's targets), got {value_expansion!r}"
+            )
         if env is not None:
             env = maybe_make_env(env, verbose)
             check_spaces(env.observation_space, env.action_space)  # before SB3 wraps anything
@@ -268,6 +279,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.value_gradient_batch_size = value_gradient_batch_size
         self.value_gradient_delay = value_gradient_delay
         self.model_delay = model_delay
+        self.value_expansion = value_expansion
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
@@ -728,7 +740,9 @@ class CriticPI2(OffPolicyAlgorithm):
             # Planners that do not bootstrap (Monte Carlo scoring) have no use for it.
             if self.use_critic:
                 with th.no_grad():
-                    if self.vtrace_target == "behaviour" and self.rho_bar >= 1.0 and self.c_bar >= 1.0:
+                    if self.value_expansion > 0:
+                        targets = self.imagined_targets(obs0)  # (B,)
+                    elif self.vtrace_target == "behaviour" and self.rho_bar >= 1.0 and self.c_bar >= 1.0:
                         # All ratios are 1: V-trace is the n-step return, so the target critic only
                         # evaluates each sequence's bootstrap state (B states instead of B * (n + 1)).
                         bootstrap = policy.critic_target.bounded(bootstrap_observations(next_obs, seq.mask))  # (B,)
@@ -779,6 +793,25 @@ class CriticPI2(OffPolicyAlgorithm):
         for key, values in logs.items():
             if values:
                 self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def imagined_targets(self, obs: th.Tensor) -> th.Tensor:
+        """
+        Critic targets by model-based value expansion (``value_expansion``): the actor's mean action
+        runs ``k`` steps from ``obs`` through the dynamics model, and the target is the imagined return
+        ``sum_{j<k} gamma^j r_j + gamma^k V'(s_k)`` (eq. 13 with the actor's actions), masked after a
+        predicted termination, with the bounded target critic ``V'``.
+
+        :param obs: (B, obs_dim)
+        :return: the targets, (B,)
+        """
+        policy = self.policy
+        steps = self.value_expansion
+        no_plan = obs.new_zeros(obs.shape[0], 1, 0, self.action_space.shape[0])  # (B, 1, 0, A): the actor acts throughout
+        with th.no_grad():
+            returns = imagine_returns(
+                obs, no_plan, policy.actor, policy.dynamics, policy.outcome, policy.critic_target.bounded, steps, self.gamma
+            )  # (B, 1)
+        return returns[:, 0]
 
     def _value_gradient_rows(self, batch: int) -> slice:
         """:return: the rows of a batch of ``batch`` that the actor's value gradient runs on."""
