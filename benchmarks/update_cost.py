@@ -1,8 +1,9 @@
 """
 Cost of one training update: milliseconds per ``train`` update step of Critic PI2 with imitation only
 and with the actor's value gradient on all rows, on a sub-batch or on every d-th update
-(``value_gradient_delay``), and with the model trained on every d-th update (``model_delay``), in one
-process with ``torch.set_num_threads(1)``.
+(``value_gradient_delay``), with the model trained on every d-th update (``model_delay``), and with
+critic targets from k imagined steps (``value_expansion``), in one process with
+``torch.set_num_threads(1)``.
 
 A model with the class defaults collects ``--fill`` env steps; then the settings take turns running
 ``--updates`` updates on the same replay data, ``--repeats`` times, and the table gives the median of
@@ -12,6 +13,7 @@ Example::
 
     python benchmarks/update_cost.py --env HalfCheetah-v5 --output benchmarks/results/update_cost.json
     python benchmarks/update_cost.py --env Hopper-v5 --sub-batches all --delays --model-delays 2
+    python benchmarks/update_cost.py --env HalfCheetah-v5 --sub-batches all --delays --value-expansions 3 5
 """
 
 import argparse
@@ -48,23 +50,32 @@ def main() -> None:
     parser.add_argument(
         "--model-delays", nargs="*", type=int, default=[], help="model_delay values (the value gradient on every row)"
     )
+    parser.add_argument(
+        "--value-expansions",
+        nargs="*",
+        type=int,
+        default=[],
+        help="value_expansion values (the value gradient on every row, the model on every update)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", default=None, help="write the table as JSON here")
     args = parser.parse_args()
     th.set_num_threads(1)
     model = CriticPI2("MlpPolicy", gym.make(args.env), seed=args.seed)
     model.learn(args.fill)
-    # (alpha, value_gradient_batch_size, value_gradient_delay, model_delay): imitation only first, then
-    # the value gradient per sub-batch, per delay and per model delay
-    settings = [(0.0, None, 1, 1)] + [(VALUE_GRADIENT_WEIGHT, size, 1, 1) for size in args.sub_batches]
-    settings += [(VALUE_GRADIENT_WEIGHT, None, delay, 1) for delay in args.delays]
-    settings += [(VALUE_GRADIENT_WEIGHT, None, 1, delay) for delay in args.model_delays]
-    times: dict[tuple[float, int | None, int, int], list[float]] = {s: [] for s in settings}
+    # (alpha, value_gradient_batch_size, value_gradient_delay, model_delay, value_expansion): imitation
+    # only first, then the value gradient per sub-batch, per delay, per model delay and per expansion
+    vg = VALUE_GRADIENT_WEIGHT
+    settings = [(0.0, None, 1, 1, 0)] + [(vg, size, 1, 1, 0) for size in args.sub_batches]
+    settings += [(vg, None, delay, 1, 0) for delay in args.delays]
+    settings += [(vg, None, 1, delay, 0) for delay in args.model_delays]
+    settings += [(vg, None, 1, 1, steps) for steps in args.value_expansions]
+    times: dict[tuple[float, int | None, int, int, int], list[float]] = {s: [] for s in settings}
     for _ in range(args.repeats):
         for setting in settings:
-            alpha, size, delay, model_delay = setting
+            alpha, size, delay, model_delay, steps = setting
             model.actor_value_gradient, model.value_gradient_batch_size = alpha, size
-            model.value_gradient_delay, model.model_delay = delay, model_delay
+            model.value_gradient_delay, model.model_delay, model.value_expansion = delay, model_delay, steps
             start = time.perf_counter()
             model.train(args.updates, model.batch_size)
             times[setting].append(1000.0 * (time.perf_counter() - start) / args.updates)
@@ -72,16 +83,17 @@ def main() -> None:
     rows = {}
     print(f"{args.env}, batch {model.batch_size}, medians of {args.repeats} turns of {args.updates} updates")
     print(
-        "| actor_value_gradient | value_gradient_batch_size | value_gradient_delay | model_delay | ms per update "
-        "| against imitation only |\n|---|---|---|---|---|---|"
+        "| actor_value_gradient | value_gradient_batch_size | value_gradient_delay | model_delay | value_expansion "
+        "| ms per update | against imitation only |\n|---|---|---|---|---|---|---|"
     )
-    for (alpha, size, delay, model_delay), values in times.items():
+    for (alpha, size, delay, model_delay, steps), values in times.items():
         median, size_text = float(np.median(values)), "all" if size is None else str(size)
         name = "imitation only" if alpha == 0 else f"{alpha:g}, {size_text} rows"
         name += f", every {delay} updates" if delay > 1 else ""
         name += f", the model every {model_delay} updates" if model_delay > 1 else ""
+        name += f", targets from {steps} imagined steps" if steps > 0 else ""
         rows[name] = dict(ms_per_update=median, ratio=median / base, turns_ms=values)
-        print(f"| {alpha:g} | {size_text} | {delay} | {model_delay} | {median:.2f} | {median / base:.2f}x |")
+        print(f"| {alpha:g} | {size_text} | {delay} | {model_delay} | {steps} | {median:.2f} | {median / base:.2f}x |")
     if args.output:
         write_results(args.output, dict(env=args.env, batch_size=model.batch_size, rows=rows))
 
