@@ -27,6 +27,7 @@ Reacher-v5:
   <<: *default
   n_timesteps: 20000
   horizon: 10
+  value_expansion: 5
 
 Hopper-v5:
   <<: *default
