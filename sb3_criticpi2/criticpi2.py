@@ -693,9 +693,9 @@ class CriticPI2(OffPolicyAlgorithm):
             self.logger.record("train/recent_fraction", recent_fraction)
         for step in range(gradient_steps):
             update = self._n_updates + step  # counted across rounds, for the delays
-            seq = self.replay_buffer.sample_sequences(
-                batch_size, self.vtrace_steps, self._vec_normalize_env, window, recent_fraction
-            )
+            # Imagined targets read the first step only; the draw is the same for any length.
+            length = 1 if self.value_expansion > 0 else self.vtrace_steps
+            seq = self.replay_buffer.sample_sequences(batch_size, length, self._vec_normalize_env, window, recent_fraction)
             obs = seq.observations.float()  # (B, n, obs_dim)
             next_obs = seq.next_observations.float()  # (B, n, obs_dim)
             obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)
@@ -719,6 +719,7 @@ class CriticPI2(OffPolicyAlgorithm):
                         logs["termination_loss"].append(termination_loss.item())
 
             # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
+            actor_action, first_step = None, None
             if self.train_actor:
                 actor_action = policy.actor(obs0)  # (B, A)
                 actor_loss = F.mse_loss(actor_action, seq.expert_actions[:, 0])
@@ -729,7 +730,9 @@ class CriticPI2(OffPolicyAlgorithm):
                     # On every k-th row (k = ceil(B / value_gradient_batch_size)), so that a recent window's
                     # share of the batch is kept; on every d-th update at d times the weight.
                     rows = self._value_gradient_rows(batch)
-                    q = self._model_q(obs0[rows], actor_action[rows])  # (B / k,)
+                    q, model_step = self._model_q(obs0[rows], actor_action[rows])  # (B / k,)
+                    if rows.step == 1:
+                        first_step = model_step  # every row: the imagined targets' first step too
                     weight = delay * self.actor_value_gradient
                     actor_loss = actor_loss - weight * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
                     logs.setdefault("actor_q", []).append(q.mean().item())
@@ -741,7 +744,10 @@ class CriticPI2(OffPolicyAlgorithm):
             if self.use_critic:
                 with th.no_grad():
                     if self.value_expansion > 0:
-                        targets = self.imagined_targets(obs0)  # (B,)
+                        # The actor's action on the batch, and with the value gradient on every row its
+                        # model step, are the rollout's first step: computed once.
+                        first_action = None if actor_action is None else actor_action.detach()
+                        targets = self.imagined_targets(obs0, first_action, first_step)  # (B,)
                     elif self.vtrace_target == "behaviour" and self.rho_bar >= 1.0 and self.c_bar >= 1.0:
                         # All ratios are 1: V-trace is the n-step return, so the target critic only
                         # evaluates each sequence's bootstrap state (B states instead of B * (n + 1)).
@@ -794,7 +800,12 @@ class CriticPI2(OffPolicyAlgorithm):
             if values:
                 self.logger.record(f"train/{key}", float(np.mean(values)))
 
-    def imagined_targets(self, obs: th.Tensor) -> th.Tensor:
+    def imagined_targets(
+        self,
+        obs: th.Tensor,
+        first_action: th.Tensor | None = None,
+        first_step: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None,
+    ) -> th.Tensor:
         """
         Critic targets by model-based value expansion (``value_expansion``): the actor's mean action
         runs ``k`` steps from ``obs`` through the dynamics model, and the target is the imagined return
@@ -802,14 +813,31 @@ class CriticPI2(OffPolicyAlgorithm):
         predicted termination, with the bounded target critic ``V'``.
 
         :param obs: (B, obs_dim)
+        :param first_action: the actor's mean action at ``obs``, (B, A), where the caller has it (None:
+            computed here)
+        :param first_step: the model's next state, reward and termination for ``first_action``, (B, obs_dim),
+            (B,), (B,), where the caller has them (None: computed here); needs ``first_action``
         :return: the targets, (B,)
         """
         policy = self.policy
         steps = self.value_expansion
-        no_plan = obs.new_zeros(obs.shape[0], 1, 0, self.action_space.shape[0])  # (B, 1, 0, A): the actor acts throughout
+        if first_action is None:
+            if first_step is not None:
+                raise ValueError("imagined_targets: first_step needs the first_action it came from")
+            plan = obs.new_zeros(obs.shape[0], 1, 0, self.action_space.shape[0])  # (B, 1, 0, A): the actor acts throughout
+        else:
+            plan = first_action.view(obs.shape[0], 1, 1, -1)  # (B, 1, 1, A): the actor's first action, given
         with th.no_grad():
             returns = imagine_returns(
-                obs, no_plan, policy.actor, policy.dynamics, policy.outcome, policy.critic_target.bounded, steps, self.gamma
+                obs,
+                plan,
+                policy.actor,
+                policy.dynamics,
+                policy.outcome,
+                policy.critic_target.bounded,
+                steps,
+                self.gamma,
+                first_step,
             )  # (B, 1)
         return returns[:, 0]
 
@@ -818,14 +846,15 @@ class CriticPI2(OffPolicyAlgorithm):
         size = self.value_gradient_batch_size
         return slice(None, None, 1 if size is None or size >= batch else math.ceil(batch / size))
 
-    def _model_q(self, obs: th.Tensor, action: th.Tensor) -> th.Tensor:
+    def _model_q(self, obs: th.Tensor, action: th.Tensor) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor, th.Tensor]]:
         """
         ``Q(s, a) = r(s, a, s') + gamma (1 - done(s')) V(s')`` with ``s'`` from the dynamics model, its
         gradient reaching ``action`` only (the model, reward and critic weights are held fixed).
 
         :param obs: (B, obs_dim)
         :param action: normalised actions, (B, A)
-        :return: (B,)
+        :return: Q, (B,), and the model step it took: ``s'``, ``r`` and ``done(s')``, (B, obs_dim), (B,),
+            (B,), without gradient
         """
         policy = self.policy
         fixed = [m for m in (policy.dynamics, policy.reward_model, policy.critic) if m is not None]
@@ -836,7 +865,8 @@ class CriticPI2(OffPolicyAlgorithm):
             next_obs = policy.dynamics(obs, action)  # (B, obs_dim)
             reward, terminated = policy.outcome(obs, action, next_obs)  # (B,), (B,)
             value = policy.critic(next_obs) if self.use_critic else th.zeros_like(reward)  # (B,)
-            return reward + self.gamma * (~terminated).to(reward.dtype) * value
+            q = reward + self.gamma * (~terminated).to(reward.dtype) * value
+            return q, (next_obs.detach(), reward.detach(), terminated)
         finally:
             for p in params:
                 p.requires_grad_(True)

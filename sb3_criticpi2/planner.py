@@ -141,6 +141,7 @@ def imagine_returns(
     value_fn: StateFn | None,
     horizon: int,
     gamma: float,
+    first_step: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None,
 ) -> th.Tensor:
     """
     Score candidate action sequences by imagined trajectories through the model (eqs. 13, 14).
@@ -158,25 +159,40 @@ def imagine_returns(
     :param value_fn: s -> V(s), shape (N,); None for Monte Carlo scoring
     :param horizon: number of imagined steps H
     :param gamma: discount
+    :param first_step: the first step's next state, reward and termination, (N, obs), (N,), (N,), where
+        the caller has them already for the first planned action (the training update's value gradient
+        computes them): the model and ``outcome_fn`` then run from the second step on. Needs P >= 1
     :return: returns R, shape (B, K)
     """
     batch, n_samples, n_planned, act_dim = candidates.shape
+    if first_step is not None and n_planned == 0:
+        raise ValueError("imagine_returns: first_step needs the first action among the candidates (P >= 1)")
     n = batch * n_samples
     state = obs.unsqueeze(1).expand(batch, n_samples, obs.shape[-1]).reshape(n, -1)  # (N, obs), N = B*K
     flat = candidates.reshape(n, n_planned, act_dim)  # (N, P, A)
     states, actions = [state], []
     for j in range(horizon):
         action = flat[:, j] if j < n_planned else actor(state)  # (N, A)
-        state = dynamics(state, action)  # (N, obs)
+        state = first_step[0] if j == 0 and first_step is not None else dynamics(state, action)  # (N, obs)
         states.append(state)
         actions.append(action)
     trajectory = th.stack(states)  # (H+1, N, obs)
     obs_dim = trajectory.shape[-1]
-    reward, terminated = outcome_fn(
-        trajectory[:-1].reshape(horizon * n, obs_dim),
-        th.cat(actions),  # (H*N, A)
-        trajectory[1:].reshape(horizon * n, obs_dim),
-    )  # (H*N,), (H*N,)
+    if first_step is None:
+        reward, terminated = outcome_fn(
+            trajectory[:-1].reshape(horizon * n, obs_dim),
+            th.cat(actions),  # (H*N, A)
+            trajectory[1:].reshape(horizon * n, obs_dim),
+        )  # (H*N,), (H*N,)
+    else:
+        _, reward, terminated = first_step  # (N,), (N,): the first step's outcome is given
+        if horizon > 1:
+            rows = (horizon - 1) * n
+            later_reward, later_terminated = outcome_fn(
+                trajectory[1:-1].reshape(rows, obs_dim), th.cat(actions[1:]), trajectory[2:].reshape(rows, obs_dim)
+            )  # ((H-1)*N,), ((H-1)*N,)
+            reward = th.cat([reward, later_reward])  # (H*N,)
+            terminated = th.cat([terminated, later_terminated])  # (H*N,)
     # alive[j] = no termination before step j: rewards up to and including the terminating step count.
     survives = (~terminated).to(obs.dtype).view(horizon, n)  # (H, N)
     alive = th.cat([survives.new_ones(1, n), survives]).cumprod_(dim=0)  # (H+1, N)

@@ -11,12 +11,15 @@ def test_model_q_is_the_one_step_model_return_and_moves_only_the_actor():
     policy = model.policy
     obs = th.as_tensor(model.replay_buffer.observations[:64, 0]).float()
     action = policy.actor(obs)
-    q = model._model_q(obs, action)
+    q, (step_obs, step_reward, step_terminated) = model._model_q(obs, action)
     with th.no_grad():
         next_obs = policy.dynamics(obs, action)
         reward, terminated = policy.outcome(obs, action, next_obs)
         expected = reward + model.gamma * (~terminated).float() * policy.critic(next_obs)
     th.testing.assert_close(q, expected)
+    for given, reference in ((step_obs, next_obs), (step_reward, reward), (step_terminated, terminated)):
+        th.testing.assert_close(given, reference)  # the model step it took, for the imagined targets
+        assert not given.requires_grad
     policy.optimizer.zero_grad()
     (-q.mean()).backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.actor.parameters())
@@ -32,7 +35,7 @@ def test_the_value_gradient_raises_the_actors_model_q():
         model.learn(300)
         obs = th.as_tensor(model.replay_buffer.observations[:300, 0]).float()
         with th.no_grad():
-            return float(model._model_q(obs, model.policy.actor(obs)).mean())
+            return float(model._model_q(obs, model.policy.actor(obs))[0].mean())
 
     assert actor_q(2.5) > actor_q(0.0)
 

@@ -129,6 +129,26 @@ def test_termination_masks_later_rewards_and_bootstrap():
     assert imagine_returns(start, first, actor, dynamics, lives, value, 2, 0.5).item() == pytest.approx(1.5 + 0.25 * 100)
 
 
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_a_given_first_step_replaces_the_models_first_step(horizon):
+    dynamics = lambda s, a: s + 1.0  # noqa: E731
+    value = lambda s: s[:, 0] * 10.0  # noqa: E731
+    actor = lambda s: th.zeros(s.shape[0], 1)  # noqa: E731
+    outcome = lambda s, a, s2: (s2[:, 0], s2[:, 0] > 99)  # noqa: E731
+    start, first = th.zeros(2, 1), th.zeros(2, 1, 1, 1)
+    own = imagine_returns(start, first, actor, dynamics, outcome, value, horizon, 0.5)  # (2, 1)
+    # The model's own first step: the same returns; another one (s1 = 5, r0 = 7, row 1 terminated): its returns.
+    given = (th.ones(2, 1), th.ones(2), th.zeros(2, dtype=th.bool))
+    th.testing.assert_close(imagine_returns(start, first, actor, dynamics, outcome, value, horizon, 0.5, given), own)
+    other = (th.full((2, 1), 5.0), th.full((2,), 7.0), th.tensor([False, True]))
+    later = sum(0.5**j * (5.0 + j) for j in range(1, horizon))  # rewards s2 = 6, 7, ... from s1 = 5
+    alive = 7.0 + later + 0.5**horizon * 10.0 * (4.0 + horizon)
+    returns = imagine_returns(start, first, actor, dynamics, outcome, value, horizon, 0.5, other)[:, 0]
+    assert returns.tolist() == pytest.approx([alive, 7.0])
+    with pytest.raises(ValueError, match="first_step needs the first action"):
+        imagine_returns(start, th.zeros(2, 1, 0, 1), actor, dynamics, outcome, value, horizon, 0.5, other)
+
+
 def test_bad_config_is_rejected():
     with pytest.raises(ValueError, match="n_samples"):
         PlannerConfig(n_samples=0)

@@ -47,9 +47,9 @@ def test_the_critic_trains_on_imagined_targets_only_when_asked(monkeypatch):
         model = CriticPI2("MlpPolicy", "Pendulum-v1", reward_model="learned", value_expansion=steps, seed=0, **FAST)
         targets = model.imagined_targets
 
-        def spy(obs, targets=targets):
+        def spy(obs, *first, targets=targets):
             calls.append(obs.shape)
-            return targets(obs)
+            return targets(obs, *first)
 
         monkeypatch.setattr(model, "imagined_targets", spy)
         model.learn(150)
@@ -68,12 +68,51 @@ def test_the_critic_moves_towards_the_imagined_targets():
             "MlpPolicy", "Pendulum-v1", reward_model="learned", value_expansion=2, seed=0, **{**FAST, "gradient_steps": 1}
         )
         model.learn(51)
-        model.imagined_targets = lambda obs, target=target: th.full(obs.shape[:1], target)
+        model.imagined_targets = lambda obs, *first, target=target: th.full(obs.shape[:1], target)
         obs = th.as_tensor(model.replay_buffer.observations[:51, 0], dtype=th.float32)
         before = model.policy.critic(obs).mean().item()
         model.train(20, model.batch_size)
         means[target] = model.policy.critic(obs).mean().item() - before
     assert means[50.0] > 0.1 and means[-50.0] < -0.1
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+def test_a_given_first_step_gives_the_same_targets(steps):
+    # The update hands over the actor's action and the value gradient's model step; the targets must
+    # not change (Reacher-v5: learned reward, value gradient on its 2-D action).
+    model = CriticPI2("MlpPolicy", "Reacher-v5", value_expansion=steps, seed=0, **FAST)
+    model.learn(100)
+    obs = th.as_tensor(model.replay_buffer.observations[:64, 0], dtype=th.float32)
+    action = model.policy.actor(obs)
+    _, first_step = model._model_q(obs, action)
+    expected = model.imagined_targets(obs)
+    with th.no_grad():
+        th.testing.assert_close(model.imagined_targets(obs, action.detach()), expected, rtol=1e-6, atol=1e-6)
+        th.testing.assert_close(model.imagined_targets(obs, action.detach(), first_step), expected, rtol=1e-6, atol=1e-6)
+        assert not th.allclose(model.imagined_targets(obs, -action.detach()), expected)  # the action is used
+    with pytest.raises(ValueError, match="first_step needs the first_action"):
+        model.imagined_targets(obs, None, first_step)
+
+
+@pytest.mark.parametrize("value_gradient_batch_size", [None, 8])
+def test_training_that_shares_the_first_step_learns_the_same_weights(monkeypatch, value_gradient_batch_size):
+    # Twins on the same seed: one computes every imagined step itself. With the value gradient on every
+    # row (None) the update hands over its model step, on a sub-batch (8) the actor's action only.
+    settings = {**FAST, "value_gradient_batch_size": value_gradient_batch_size}
+    weights, shared = [], []
+    for share in (True, False):
+        model = CriticPI2("MlpPolicy", "Reacher-v5", value_expansion=3, seed=0, **settings)
+        targets = model.imagined_targets
+
+        def spy(obs, *first, targets=targets, share=share):
+            shared.append(len(first) == 2 and first[1] is not None)
+            return targets(obs, *first) if share else targets(obs)
+
+        monkeypatch.setattr(model, "imagined_targets", spy)
+        model.learn(150)
+        weights.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    assert all(shared) if value_gradient_batch_size is None else not any(shared)
+    th.testing.assert_close(weights[0], weights[1], rtol=1e-5, atol=1e-6)
 
 
 def test_value_expansion_is_saved(tmp_path):
