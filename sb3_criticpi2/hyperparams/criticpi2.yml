@@ -119,7 +119,7 @@ Reacher-v5:
   # -2.8, -3.5, -3.9, -4.2, -3.6 (mean -3.6) against the entry's -4.4 above, the mean at or above
   # SAC's at all 20 evaluations (without: below at 8), SAC's final mean reached at 3,000 steps;
   # seeds 5-9 -3.8, -3.2, -3.5, -3.7, -4.1 (-3.7) against -4.5, higher on 9 of 10 seeds in all.
-  # Training at 0.47x SAC's throughput instead of 0.77x (an update costs 1.78x) (docs/experiments.md).
+  # Training at 0.50x SAC's throughput instead of 0.77x (an update costs 1.48x) (docs/benchmarks.md).
   value_expansion: 5
 
 Hopper-v5:
