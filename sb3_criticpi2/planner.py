@@ -178,21 +178,16 @@ def imagine_returns(
         actions.append(action)
     trajectory = th.stack(states)  # (H+1, N, obs)
     obs_dim = trajectory.shape[-1]
-    if first_step is None:
-        reward, terminated = outcome_fn(
-            trajectory[:-1].reshape(horizon * n, obs_dim),
-            th.cat(actions),  # (H*N, A)
-            trajectory[1:].reshape(horizon * n, obs_dim),
-        )  # (H*N,), (H*N,)
-    else:
-        _, reward, terminated = first_step  # (N,), (N,): the first step's outcome is given
-        if horizon > 1:
-            rows = (horizon - 1) * n
-            later_reward, later_terminated = outcome_fn(
-                trajectory[1:-1].reshape(rows, obs_dim), th.cat(actions[1:]), trajectory[2:].reshape(rows, obs_dim)
-            )  # ((H-1)*N,), ((H-1)*N,)
-            reward = th.cat([reward, later_reward])  # (H*N,)
-            terminated = th.cat([terminated, later_terminated])  # (H*N,)
+    start = 0 if first_step is None else 1  # steps whose outcome is given: none, or the first
+    rows = (horizon - start) * n
+    reward, terminated = outcome_fn(
+        trajectory[start:-1].reshape(rows, obs_dim),
+        th.cat(actions)[start * n :],  # ((H - start)*N, A)
+        trajectory[start + 1 :].reshape(rows, obs_dim),
+    )  # ((H - start)*N,), ((H - start)*N,)
+    if first_step is not None:
+        reward = th.cat([first_step[1], reward])  # (H*N,): the first step's reward, (N,), given
+        terminated = th.cat([first_step[2], terminated])  # (H*N,)
     # alive[j] = no termination before step j: rewards up to and including the terminating step count.
     survives = (~terminated).to(obs.dtype).view(horizon, n)  # (H, N)
     alive = th.cat([survives.new_ones(1, n), survives]).cumprod_(dim=0)  # (H+1, N)
