@@ -115,12 +115,13 @@ Reacher-v5:
   # Not a default: in training, horizon 10 cost InvertedDoublePendulum-v5 its balance, Pendulum-v1
   # its swing-up and HalfCheetah-v5 its returns (docs/experiments.md).
   horizon: 10
-  # Critic targets from the actor's imagined 5-step return instead of the data's: seeds 0-4 at 20k
-  # -2.8, -3.5, -3.9, -4.2, -3.6 (mean -3.6) against the entry's -4.4 above, the mean at or above
+  # Critic targets from the actor's imagined 3-step return instead of the data's: seeds 0-4 at 20k
+  # -2.9, -3.6, -3.9, -4.0, -3.5 (mean -3.6) against the entry's -4.4 above, the mean at or above
   # SAC's at all 20 evaluations (without: below at 8), SAC's final mean reached at 3,000 steps;
-  # seeds 5-9 -3.8, -3.2, -3.5, -3.7, -4.1 (-3.7) against -4.5, higher on 9 of 10 seeds in all.
-  # Training at 0.50x SAC's throughput instead of 0.77x (an update costs 1.48x) (docs/benchmarks.md).
-  value_expansion: 5
+  # seeds 5-9 -3.8, -3.2, -3.4, -3.8, -4.1 (-3.7) against -4.5. 5 imagined steps returned the same
+  # (on both streams the five seeds' means within 0.2 at every evaluation) and trained at 0.52x SAC's
+  # throughput; 3 train at 0.58x (docs/experiments.md, docs/benchmarks.md).
+  value_expansion: 3
 
 Hopper-v5:
   <<: *default

@@ -27,7 +27,7 @@ Reacher-v5:
   <<: *default
   n_timesteps: 20000
   horizon: 10
-  value_expansion: 5
+  value_expansion: 3
 
 Hopper-v5:
   <<: *default
