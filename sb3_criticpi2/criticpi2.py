@@ -632,19 +632,21 @@ class CriticPI2(OffPolicyAlgorithm):
 
     def held_out_model_errors(self) -> dict[str, float]:
         """
-        Errors of the learned reward and termination heads on the env steps stored since the last round
-        of updates, which they have not been trained on. ``train`` logs them before each round as
-        ``train/reward_heldout_rel_mse`` (MSE over the replay data's reward variance: 1 is no better than
-        predicting the mean), ``train/termination_heldout_accuracy`` and, when those steps hold
-        terminations, ``train/termination_heldout_recall`` (the share of them predicted).
+        Errors of the learned models on the env steps stored since the last round of updates, which
+        they have not been trained on. ``train`` logs them before each round:
+        ``train/dynamics_heldout_rel_mse`` (the dynamics model's MSE on the normalised deltas of eq. 12,
+        the held-out counterpart of ``train/dynamics_loss``: each state feature's delta is scaled by its
+        std in the replay data, so 1 is no better than predicting the mean delta) and, with
+        ``reward_model="learned"``, ``train/reward_heldout_rel_mse`` (MSE over the replay data's reward
+        variance: 1 is no better than predicting the mean), ``train/termination_heldout_accuracy`` and,
+        when those steps hold terminations, ``train/termination_heldout_recall`` (the share of them
+        predicted).
 
-        :return: those values by name; empty with known reward functions, before the first round, or
-            when no step was stored since
+        :return: those values by name; empty before the first round or when no step was stored since
         """
-        model = self.policy.reward_model
         buffer = self.replay_buffer
         start = getattr(self, "_held_out_start", None)
-        if model is None or buffer is None or start is None:
+        if buffer is None or start is None:
             return {}
         n_new = (buffer.pos - start) % buffer.buffer_size
         if n_new == 0:
@@ -655,14 +657,17 @@ class CriticPI2(OffPolicyAlgorithm):
         def tensor(x: np.ndarray) -> th.Tensor:
             return th.as_tensor(x, dtype=th.float32, device=self.device)
 
+        obs_t, actions_t, next_t = tensor(obs), tensor(actions), tensor(next_obs)
+        model = self.policy.reward_model
         with th.no_grad():
-            predicted = model.reward(tensor(obs), tensor(actions), tensor(next_obs)).cpu().numpy()
-            terminated = model.terminated(tensor(next_obs)).cpu().numpy()
+            errors = {"dynamics_heldout_rel_mse": self.policy.dynamics.loss(obs_t, actions_t, next_t).item()}
+            if model is None:
+                return errors
+            predicted = model.reward(obs_t, actions_t, next_t).cpu().numpy()
+            terminated = model.terminated(next_t).cpu().numpy()
         variance = max(float(model.reward_normalizer.std.item()) ** 2, 1e-8)
-        errors = {
-            "reward_heldout_rel_mse": float(np.mean((predicted - rewards) ** 2)) / variance,
-            "termination_heldout_accuracy": float(np.mean(terminated == ends)),
-        }
+        errors["reward_heldout_rel_mse"] = float(np.mean((predicted - rewards) ** 2)) / variance
+        errors["termination_heldout_accuracy"] = float(np.mean(terminated == ends))
         if ends.any():
             errors["termination_heldout_recall"] = float(np.mean(terminated[ends]))
         return errors

@@ -1,9 +1,12 @@
 """The learned reward and termination heads, on a real env whose episodes end by falling."""
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
 from sb3_criticpi2 import CriticPI2
@@ -78,16 +81,52 @@ def test_held_out_errors_reach_the_logger(hopper_model):
     assert model.held_out_model_errors() == {}, "the run ended on a round of updates: nothing is held out"
     log = (folder / "progress.csv").read_text().splitlines()
     header = log[0].split(",")
-    for key in ("train/reward_heldout_rel_mse", "train/termination_heldout_accuracy", "train/termination_heldout_recall"):
+    for key in (
+        "train/dynamics_heldout_rel_mse",
+        "train/reward_heldout_rel_mse",
+        "train/termination_heldout_accuracy",
+        "train/termination_heldout_recall",
+    ):
         column = header.index(key)
         values = [float(row.split(",")[column]) for row in log[1:] if row.split(",")[column]]
         assert values and all(0.0 <= v < np.inf for v in values), key
 
 
-def test_known_rewards_log_no_held_out_errors():
-    model = CriticPI2("MlpPolicy", "InvertedPendulum-v5", learning_starts=100, train_freq=100, gradient_steps=2, seed=0)
-    model.learn(300)
-    assert model.held_out_model_errors() == {}
+class StopAt(BaseCallback):
+    """Stop collecting at ``n_steps`` env steps, before the next round of updates."""
+
+    def __init__(self, n_steps: int):
+        super().__init__()
+        self.n_steps = n_steps
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < self.n_steps
+
+
+def test_known_rewards_score_the_dynamics_model_on_held_out_steps():
+    """Only the dynamics model is learned: its held-out error is the normalised-delta MSE (eq. 12), by hand."""
+    th.set_num_threads(1)
+    model = CriticPI2("MlpPolicy", "InvertedPendulum-v5", learning_starts=100, train_freq=100, gradient_steps=50, seed=0)
+    untrained = copy.deepcopy(model.policy.dynamics)
+    model.learn(1_000, callback=StopAt(350))  # rounds at 200 and 300: the steps stored since are held out
+    errors = model.held_out_model_errors()
+    assert set(errors) == {"dynamics_heldout_rel_mse"}
+
+    buffer = model.replay_buffer
+    obs, actions, next_obs = (
+        th.as_tensor(x[300 : buffer.pos, 0], dtype=th.float32)
+        for x in (buffer.observations, buffer.actions, buffer.next_observations)
+    )
+    delta_std = model.policy.dynamics.delta_normalizer.std  # as set at the last round
+
+    def rel_mse(dynamics) -> float:
+        with th.no_grad():
+            return float((((dynamics(obs, actions) - next_obs) / delta_std) ** 2).mean())
+
+    assert errors["dynamics_heldout_rel_mse"] == pytest.approx(rel_mse(model.policy.dynamics), rel=1e-4)
+    untrained.delta_normalizer.load_state_dict(model.policy.dynamics.delta_normalizer.state_dict())
+    untrained.obs_normalizer = model.policy.dynamics.obs_normalizer
+    assert errors["dynamics_heldout_rel_mse"] < 0.05 * rel_mse(untrained), "100 updates learn the pendulum's steps"
 
 
 def test_a_loaded_model_holds_nothing_out_of_a_buffer_it_did_not_fill(hopper_model, tmp_path):
