@@ -100,7 +100,7 @@ def test_each_criticpi2_entry_builds_a_model(env_id):
     model = CriticPI2("MlpPolicy", env_id, **params)
     expected = {  # noise at the start, recent fraction, discount, termination head, horizon
         "InvertedPendulum-v5": (0.5, 0.5, 0.99, None, 3),
-        "InvertedDoublePendulum-v5": (0.1, 0.5, 0.99, None, 3),
+        "InvertedDoublePendulum-v5": (0.5, 0.5, 0.99, None, 3),  # the class defaults' noise
         "Reacher-v5": (0.125, 0.5, 0.9, [256, 256, 1], 10),  # 50-step episodes; its entry's horizon
         "Hopper-v5": (0.5, 0.5, 0.995, [128, 128, 1], 3),  # its entry's narrower reward and termination heads
     }[env_id]
@@ -109,6 +109,8 @@ def test_each_criticpi2_entry_builds_a_model(env_id):
     got = (model.exploration_noise_schedule(1.0), model.recent_fraction_schedule(1.0), model.gamma)
     assert got == pytest.approx(expected[:3]) and widths == expected[3]
     assert model.policy.planner_config.horizon == expected[4]
+    imagined_steps = {"InvertedDoublePendulum-v5": 5, "Reacher-v5": 3}.get(env_id, 0)  # value_expansion
+    assert model.value_expansion == imagined_steps
 
 
 def test_policy_kwargs_written_as_python_in_a_yaml_reach_the_model(tmp_path):

@@ -1,5 +1,5 @@
 # Critic PI2 (rl-zoo3 format: env-id keys, n_timesteps, policy, constructor arguments).
-# The class defaults written out (InvertedDoublePendulum-v5 adds more updates). The figures in docs/results.md
+# The default entry is the class defaults written out; the env entries add what measured better there. The figures in docs/results.md
 # ran before greedy became false, with the settings of criticpi2_greedy.yml (docs/results.md).
 default: &default
   # Any other Box env (learned reward and termination for the planners) uses this entry.
@@ -59,7 +59,7 @@ default: &default
   # With the class defaults otherwise: IP at 1000 within 1,500 steps on 8 of seeds 0-9 (0.1: 0 of 5),
   # Pendulum-v1 -175 from 2,500 steps on, 8 of 80 evaluations below -250 (0.1: -192, 15 of 80), seeds
   # 0-4. Short episodes want less: Reacher-v5 -5.4 at 20k with 0.125, -7.1 with 0.5 (seeds 0-4)
-  # (docs/experiments.md). InvertedDoublePendulum-v5 keeps 0.1 (its entry).
+  # (docs/experiments.md).
   exploration_noise: "auto"
   vtrace_steps: 5
   rho_bar: 1.0
@@ -70,13 +70,13 @@ InvertedPendulum-v5:
   <<: *default
   n_timesteps: 10000
   # The exploration noise is the default's (0.5 falling to 0 here), measured here first (see the default entry).
-  # Half of every batch from the newest 500 steps (see the IDP entry): 4 of 5 seeds at 1000
+  # Half of every batch from the newest 500 steps (docs/algorithm.md): 4 of 5 seeds at 1000
   # within 1,500 steps (without: 3 of 5), all five at 1000 at 10k.
   recent_window: 500
   # 32 candidates in every iteration: with 32, 16, 8 seeds 0-4 reached 1000 within 1,500 steps on 2 of
   # 5 and held it at 10k on 3 (docs/experiments.md).
   sample_decay: 1.0
-  # IDP's recipe: the window grows to 30 % of the data, 10-step critic targets. Seeds 0-14 reached
+  # The window grows to 30 % of the data, 10-step critic targets. Seeds 0-14 reached
   # 1000 within 1,500 steps on 12 of 15 (without: 9 of 15); at 10k 9 of 10 at 1000 (without: 10).
   recent_growth: 0.3
   vtrace_steps: 10
@@ -84,25 +84,13 @@ InvertedPendulum-v5:
 InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
-  # Little noise: with lin_0.5 (the default) seeds 0-4 stayed below 700 at 5,000 steps (0.1: 3 of 5
-  # at >= 9,300); constant 0.2 and 0.3 did not take off within 5,000 either (docs/experiments.md).
-  exploration_noise: 0.1
-  # Two updates per env step: measured faster take-off than one on seeds 1 and 2.
-  gradient_steps: 500
-  # ... on batches of 128: training runs 1.24x SAC's speed per env step (256: 0.85x); take-off
-  # within 5,000 steps the same within the spread (128: 6 of 10 seeds at commit fb25e60, 256:
-  # 7 of 10). At commit 00b6d4c: seeds 0-14 reached >= 9,300 within 5,000 steps on 7 of 15, all 15
-  # >= 9,000 at 20k (docs/benchmarks.md and docs/experiments.md). A learning rate decaying
-  # to 0 (lin_0.001) gave 8 of 15 and 14 of 15: the constant rate stays.
-  batch_size: 128
-  # Half of every batch from the newest 1,500 steps: the critic values the current planner more
-  # than the mixture of all past policies (docs/algorithm.md: 3 of 5 seeds >= 9,300 by 5k, 1M: 1).
-  recent_window: 1500
-  # ... growing to the newest 30 % of the data after 5,000 steps (6,000 at 20k), against the late
-  # fall-backs of a fixed window (with 10-step targets: seeds 2 and 3 at 5,149 and 7,642 at 20k).
-  recent_growth: 0.3
-  # 10-step critic targets: 4 of 5 seeds >= 9,300 within 5,000 steps (5-step: 3 of 5).
-  vtrace_steps: 10
+  # Critic targets from the actor's imagined 5-step return: the early noise (0.5) hides the balance
+  # from the data's targets. Seeds 0-9 first reached >= 9,300 within 5,000 steps on 6 (the class
+  # defaults: 0), all ten by 7,000, 9,272-9,359 at 20k, 13 of 210 evaluations from 10,000 steps on
+  # below 9,000. The entry before (noise 0.1, 500 updates of 128, a recent window of 1,500 growing to
+  # 30 %, 10-step targets), on the same code: 4 of 10 within 5,000 (median 6,000, one seed at
+  # 12,000), 58 of 210 below 9,000, seed 0 at 7,513 at 20k (docs/experiments.md).
+  value_expansion: 5
 
 Reacher-v5:
   <<: *default

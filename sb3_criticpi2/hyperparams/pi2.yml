@@ -23,12 +23,6 @@ InvertedPendulum-v5:
 InvertedDoublePendulum-v5:
   <<: *default
   n_timesteps: 20000
-  exploration_noise: 0.1
-  gradient_steps: 500
-  batch_size: 128
-  recent_window: 1500
-  recent_growth: 0.3
-  vtrace_steps: 10
 
 Hopper-v5:
   <<: *default
