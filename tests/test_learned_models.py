@@ -1,4 +1,4 @@
-"""The learned reward and termination heads, on a real env whose episodes end by falling."""
+"""The learned models on new data: the reward and termination heads on an env whose episodes end by falling, the dynamics."""
 
 import copy
 
