@@ -20,7 +20,8 @@ def test_a_delayed_model_trains_on_every_dth_update_counted_across_rounds(monkey
     loss = model.policy.dynamics.loss
 
     def spy(*args):
-        seen.append(model._n_updates)
+        if th.is_grad_enabled():  # a training update, not the held-out score before a round
+            seen.append(model._n_updates)
         return loss(*args)
 
     monkeypatch.setattr(model.policy.dynamics, "loss", spy)
