@@ -4,8 +4,8 @@ controller on the true dynamics, played on the very episodes the benchmark's eva
 
 The benchmark's evaluation envs of seed ``s`` (5 by default, one episode each per evaluation) are
 seeded with ``s``, ``s + 1``, ... once, so the starts of its k-th evaluation are the same for every
-algorithm and every run of that seed, and seeds ``s`` and ``s + 1`` share four of their five envs. Whether a bar
-such as "from 2,500 steps on, every evaluation of every seed scores >= -250" can be met depends on
+algorithm and every run of that seed, and seeds ``s`` and ``s + 1`` share four of their five envs.
+Whether a bar such as "from 2,500 steps on, every evaluation of every seed scores >= -250" can be met depends on
 those starts: this plays a near-optimal controller through the same ``make_vec_env`` and
 ``evaluate_policy`` calls (``rl_zoo3``'s ``ExperimentManager`` and SB3's ``EvalCallback``) and reports
 its score at each evaluation, and, given benchmark folders, each run's gap to it, episode by episode.
@@ -14,12 +14,14 @@ The controller: finite-horizon dynamic programming over the episode's 200 steps 
 angle x angular velocity (bilinear interpolation of the value between grid points), then, in the
 real env, the action of a finer set that maximises reward plus the next step's interpolated value.
 Its returns are achievable by construction; the grid's error makes them a lower bound on the optimum,
-and ``--grids`` runs more than one resolution to show how close they have come.
+and ``--grids`` runs more than one resolution to show how close they have come. ``--discounts`` also
+plays the greedy policies of the discounted problems (value iteration): the best a planner that
+maximises a discounted return, as Critic PI2 does, can score on the undiscounted episode.
 
 Example::
 
     python benchmarks/pendulum_optimum.py --seeds 0 1 2 3 4 5 6 7 8 9 --grids 201 401 \
-        --runs logs/suite \
+        --discounts 0.975 0.99 --runs logs/suite \
         --output benchmarks/results/pendulum_optimum.json
 """
 
@@ -59,23 +61,40 @@ def step(theta: np.ndarray, omega: np.ndarray, u: np.ndarray) -> tuple[np.ndarra
 
 class ValueGrid:
     """
-    Values ``V_t`` of the finite-horizon problem on an angle x angular-velocity grid.
+    Values on an angle x angular-velocity grid: ``V_t`` of the finite-horizon problem (the episode's
+    undiscounted return), or with ``gamma`` the stationary ``V`` of the discounted one (value iteration).
 
     :param size: grid points per axis (angle periodic over [-pi, pi), velocity over [-8, 8])
     :param horizon: the episode's steps
     :param n_actions: actions tried per grid point in the backward pass
+    :param gamma: a discount: solve the discounted problem instead, whose greedy policy is the best a
+        planner maximising that discounted return can do
     """
 
-    def __init__(self, size: int, horizon: int = 200, n_actions: int = 41):
+    def __init__(self, size: int, horizon: int = 200, n_actions: int = 41, gamma: float | None = None):
         self.size = size
+        self.gamma = 1.0 if gamma is None else gamma
         self.thetas = np.linspace(-np.pi, np.pi, size, endpoint=False)  # (n,)
         self.omegas = np.linspace(-MAX_SPEED, MAX_SPEED, size)  # (n,)
         actions = np.linspace(-MAX_TORQUE, MAX_TORQUE, n_actions)  # (A,)
         theta, omega, u = np.meshgrid(self.thetas, self.omegas, actions, indexing="ij")  # (n, n, A) each
         next_theta, next_omega, reward = step(theta, omega, u)
-        self.values = np.zeros((horizon + 1, size, size))  # (T + 1, n, n): V_T = 0
-        for t in range(horizon - 1, -1, -1):
-            self.values[t] = (reward + self.interpolate(t + 1, next_theta, next_omega)).max(axis=-1)
+        if gamma is None:
+            self.values = np.zeros((horizon + 1, size, size))  # (T + 1, n, n): V_T = 0
+            for t in range(horizon - 1, -1, -1):
+                self.values[t] = (reward + self.interpolate(t + 1, next_theta, next_omega)).max(axis=-1)
+        else:
+            self.values = np.zeros((1, size, size))  # (1, n, n): V, the same at every step
+            for _ in range(20_000):
+                new = (reward + gamma * self.interpolate(0, next_theta, next_omega)).max(axis=-1)
+                change = np.abs(new - self.values[0]).max()
+                self.values[0] = new
+                if change < 1e-3:  # of values in the hundreds: the greedy policy has long settled
+                    break
+
+    def next_value(self, t: int, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """:return: what a step to ``(theta, omega)`` at step ``t`` adds: ``V_{t+1}``, or ``gamma V``."""
+        return self.gamma * self.interpolate(min(t + 1, len(self.values) - 1), theta, omega)
 
     def interpolate(self, t: int, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """:return: ``V_t`` at any angles and velocities (bilinear; periodic in the angle)."""
@@ -110,7 +129,7 @@ class GridController:
         self.t = np.zeros(0, dtype=int)  # steps into each env's episode
 
     def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
-        """:return: per env the action maximising the reward plus ``V_{t+1}`` of the next state, (n_envs, 1)."""
+        """:return: per env the action maximising the reward plus the next state's value, (n_envs, 1)."""
         n_envs = len(observation)
         if len(self.t) != n_envs:
             self.t = np.zeros(n_envs, dtype=int)
@@ -119,8 +138,7 @@ class GridController:
         best = np.empty((n_envs, 1), dtype=np.float32)
         for i, (cos, sin, omega) in enumerate(np.asarray(observation, dtype=np.float64)):
             next_theta, next_omega, reward = step(np.arctan2(sin, cos), omega, self.actions)  # (A,) each
-            t_next = min(self.t[i] + 1, len(self.grid.values) - 1)
-            best[i, 0] = self.actions[np.argmax(reward + self.grid.interpolate(t_next, next_theta, next_omega))]
+            best[i, 0] = self.actions[np.argmax(reward + self.grid.next_value(self.t[i], next_theta, next_omega))]
         self.t += 1
         return best, None
 
@@ -159,22 +177,29 @@ def runs_in(folder: str) -> dict[tuple[str, int], np.ndarray]:
     return runs
 
 
-def compare(optimum: np.ndarray, run: np.ndarray, first: int, threshold: float) -> dict[str, float]:
+def compare(optimum: np.ndarray, run: np.ndarray, first: int, threshold: float, hard: float) -> dict[str, float]:
     """
     :param optimum: the controller's episode returns, (n_evaluations, n_episodes)
     :param run: a run's, on the same episodes, (n_evaluations, n_episodes)
     :param first: index of the first evaluation counted
     :param threshold: the bar on an evaluation's mean
-    :return: the run's late mean and misses, and the share of them the controller avoids
+    :param hard: starts whose best return lies below this are hard (a full swing-up)
+    :return: the run's late mean and misses, those the controller avoids, and the regret per episode
+        on hard starts and on the others
     """
     n = min(len(optimum), len(run))
-    opt, got = optimum[first:n].mean(axis=1), run[first:n].mean(axis=1)  # (late evaluations,)
+    opt, got = optimum[first:n], run[first:n]  # (late evaluations, n_episodes)
+    regret, is_hard = opt - got, opt < hard
+    below = got.mean(axis=1) < threshold  # (late evaluations,)
     return {
         "late_mean": float(got.mean()),
-        "late_below_threshold": int((got < threshold).sum()),
-        "late_below_threshold_controller_above": int(((got < threshold) & (opt >= threshold)).sum()),
-        "late_regret_per_episode": float((optimum[first:n] - run[first:n]).mean()),
-        "late_evaluations": len(got),
+        "late_below_threshold": int(below.sum()),
+        "late_below_threshold_controller_above": int((below & (opt.mean(axis=1) >= threshold)).sum()),
+        "late_regret_per_episode": float(regret.mean()),
+        "late_regret_hard_starts": float(regret[is_hard].mean()) if is_hard.any() else 0.0,
+        "late_regret_other_starts": float(regret[~is_hard].mean()) if (~is_hard).any() else 0.0,
+        "late_hard_starts": int(is_hard.sum()),
+        "late_evaluations": len(below),
     }
 
 
@@ -186,11 +211,16 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--n-eval-envs", type=int, default=5, help="the benchmark's --n-eval-envs (its default: 5)")
     parser.add_argument("--grids", type=int, nargs="+", default=[201, 401], help="grid points per axis, one run each")
+    parser.add_argument("--discounts", type=float, nargs="*", default=[], help="also the discounted problems' policies")
+    parser.add_argument("--discount-grid", type=int, default=201, help="grid points per axis for --discounts")
     parser.add_argument("--threshold", type=float, default=-250.0)
+    parser.add_argument("--hard", type=float, default=-170.0, help="starts whose best return is below this are hard")
     parser.add_argument("--from-evaluation", type=int, default=5, help="count evaluations from this one on (5: 2,500 steps)")
     parser.add_argument("--runs", nargs="*", default=[], help="benchmark folders (-f) whose Pendulum-v1 runs to compare")
     parser.add_argument("--output", default=None, help="write the results as JSON here")
     args = parser.parse_args()
+    if not all(0.0 < gamma < 1.0 for gamma in args.discounts):
+        raise SystemExit(f"error: --discounts must lie in (0, 1), got {args.discounts}")
     if not 1 <= args.from_evaluation <= args.evaluations:
         raise SystemExit(f"error: --from-evaluation must lie in 1..{args.evaluations}, got {args.from_evaluation}")
     runs = {(folder, *key): value for folder in args.runs for key, value in runs_in(folder).items()}  # fail early
@@ -199,31 +229,33 @@ def main() -> None:
         raise SystemExit(f"error: the runs hold seeds {missing} that --seeds lacks")
     first = args.from_evaluation - 1
 
+    controllers = [(f"grid {size}", size, None) for size in args.grids]
+    controllers += [(f"gamma {gamma:g}, grid {args.discount_grid}", args.discount_grid, gamma) for gamma in args.discounts]
     results: dict[str, dict] = {}
-    optimum: dict[int, np.ndarray] = {}
-    for size in args.grids:
-        grid = ValueGrid(size)
-        optimum = {
-            seed: evaluation_returns(grid, seed, args.evaluations, args.eval_episodes, args.n_eval_envs) for seed in args.seeds
-        }
-        late = np.array([returns[first:].mean(axis=1) for returns in optimum.values()])  # (seeds, late evaluations)
-        results[str(size)] = {
-            "returns": {str(seed): returns.tolist() for seed, returns in optimum.items()},
+    returns_of: dict[str, dict[int, np.ndarray]] = {}
+    for name, size, gamma in controllers:
+        grid = ValueGrid(size, gamma=gamma)
+        shape = (args.evaluations, args.eval_episodes, args.n_eval_envs)
+        returns_of[name] = {seed: evaluation_returns(grid, seed, *shape) for seed in args.seeds}
+        late = np.array([r[first:].mean(axis=1) for r in returns_of[name].values()])  # (seeds, late evaluations)
+        results[name] = {
+            "returns": {str(seed): r.tolist() for seed, r in returns_of[name].items()},
             "late_mean": float(late.mean()),
             "late_below_threshold": int((late < args.threshold).sum()),
             "late_evaluations": int(late.size),
             "late_min": float(late.min()),
         }
         print(
-            f"grid {size}: mean from evaluation {args.from_evaluation} on {late.mean():.1f}, "
+            f"{name}: mean from evaluation {args.from_evaluation} on {late.mean():.1f}, "
             f"{(late < args.threshold).sum()} of {late.size} below {args.threshold:g}, lowest {late.min():.1f}"
         )
-        for seed, returns in optimum.items():
-            print(f"  seed {seed}: " + " ".join(f"{x:.0f}" for x in returns.mean(axis=1)))
+        for seed, r in returns_of[name].items():
+            print(f"  seed {seed}: " + " ".join(f"{x:.0f}" for x in r.mean(axis=1)))
+    optimum = returns_of[f"grid {max(args.grids)}"]
 
     comparisons = {}
-    for (folder, algo, seed), returns in runs.items():  # against the finest grid (the last one run)
-        row = compare(optimum[seed], returns, first, args.threshold)
+    for (folder, algo, seed), returns in runs.items():  # against the finest grid
+        row = compare(optimum[seed], returns, first, args.threshold, args.hard)
         comparisons[f"{folder}:{algo}:{seed}"] = row
         print(f"{folder} {algo} seed {seed}: " + ", ".join(f"{k} {v:.1f}" for k, v in row.items()))
     if args.output:
