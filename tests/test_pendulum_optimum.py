@@ -67,3 +67,31 @@ def test_its_evaluation_envs_start_where_the_zoos_do(optimum, tmp_path):
             ours_obs, *_ = ours.step(np.ones((5, 1), dtype=np.float32))
             zoo_obs, *_ = zoo.step(np.ones((5, 1), dtype=np.float32))
         assert ours_obs == pytest.approx(zoo_obs)  # the starts drawn when the episodes end
+
+
+def test_the_swapped_in_truth_is_pendulums(optimum, monkeypatch):
+    import sys
+
+    import torch as th
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    monkeypatch.setitem(sys.modules, "pendulum_optimum", optimum)
+    spec = importlib.util.spec_from_file_location("pendulum_components", optimum.__file__.replace("optimum", "components"))
+    components = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(components)
+    env = gym.make("Pendulum-v1").unwrapped
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        theta, omega, action = rng.uniform(-np.pi, np.pi), rng.uniform(-8.0, 8.0), rng.uniform(-1.0, 1.0)
+        env.reset(seed=0)
+        env.state = np.array([theta, omega])
+        obs = th.tensor([[np.cos(theta), np.sin(theta), omega]], dtype=th.float64)
+        next_obs, reward, *_ = env.step(np.array([2.0 * action], dtype=np.float32))  # normalised [-1, 1] -> [-2, 2]
+        a = th.tensor([[action]], dtype=th.float64)
+        assert components.true_dynamics(obs, a)[0].numpy() == pytest.approx(next_obs, abs=1e-5)
+        r, done = components.true_outcome(obs, a, components.true_dynamics(obs, a))
+        assert float(r[0]) == pytest.approx(reward, abs=1e-4) and not bool(done[0])
+    grid = optimum.ValueGrid(41, gamma=0.9)
+    value = components.grid_value(grid)(th.tensor([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]))
+    assert value[0] > value[1]  # upright and still is worth more than hanging down
+    assert float(value[0]) == pytest.approx(0.0, abs=1.0)  # and costs next to nothing
