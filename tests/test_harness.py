@@ -4,6 +4,7 @@ import os
 import shutil
 from pathlib import Path
 
+import benchmark_scripts
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -295,13 +296,7 @@ def test_train_finds_the_shipped_yaml_from_any_folder(tmp_path, monkeypatch):
 
 
 def _sample_efficiency():
-    import importlib.util
-
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "sample_efficiency.py"
-    spec = importlib.util.spec_from_file_location("sample_efficiency", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_scripts.load("sample_efficiency")
 
 
 def test_sample_efficiency_passes_its_overrides_to_the_zoo_as_given():

@@ -1,8 +1,6 @@
 """The dynamic-programming controller of ``benchmarks/pendulum_optimum.py`` against the real Pendulum-v1."""
 
-import importlib.util
-from pathlib import Path
-
+import benchmark_scripts
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,11 +8,7 @@ import pytest
 
 @pytest.fixture(scope="module")
 def optimum():
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "pendulum_optimum.py"
-    spec = importlib.util.spec_from_file_location("pendulum_optimum", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_scripts.load("pendulum_optimum")
 
 
 def test_its_transition_and_reward_are_pendulums(optimum):
@@ -69,16 +63,10 @@ def test_its_evaluation_envs_start_where_the_zoos_do(optimum, tmp_path):
         assert ours_obs == pytest.approx(zoo_obs)  # the starts drawn when the episodes end
 
 
-def test_the_swapped_in_truth_is_pendulums(optimum, monkeypatch):
-    import sys
-
+def test_the_swapped_in_truth_is_pendulums(optimum):
     import torch as th
 
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
-    monkeypatch.setitem(sys.modules, "pendulum_optimum", optimum)
-    spec = importlib.util.spec_from_file_location("pendulum_components", optimum.__file__.replace("optimum", "components"))
-    components = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(components)
+    components = benchmark_scripts.load("pendulum_components")
     env = gym.make("Pendulum-v1").unwrapped
     rng = np.random.default_rng(1)
     for _ in range(50):
