@@ -162,16 +162,31 @@ def evaluation_returns(grid: ValueGrid, seed: int, n_evaluations: int, n_episode
     return np.array(returns)
 
 
-def runs_in(folder: str) -> dict[tuple[str, int], np.ndarray]:
+def zoo_argument(args_yml: str, name: str) -> int:
+    """:return: an int argument of a run's ``args.yml`` (rl-zoo3 writes an OrderedDict's tagged pairs)."""
+    match = re.search(rf"- - {name}\n\s*- (-?\d+)", args_yml)
+    if match is None:
+        raise SystemExit(f"error: no {name} in a run's args.yml")
+    return int(match.group(1))
+
+
+def runs_in(folder: str, n_episodes: int, n_envs: int) -> dict[tuple[str, int], np.ndarray]:
     """
     :param folder: a benchmark folder (``-f``), holding ``<algo>/Pendulum-v1_<n>/``
+    :param n_episodes: the evaluations' episodes the runs must have used
+    :param n_envs: the evaluation envs the runs must have used
     :return: the episode returns of each run's evaluations by (algo, seed), (n_evaluations, n_episodes)
     """
     runs = {}
     for npz in sorted(Path(folder).glob("*/Pendulum-v1_*/evaluations.npz")):
-        # rl-zoo3 writes its arguments as an OrderedDict's tagged pairs: read the seed's value.
-        seed = int(re.search(r"- - seed\n\s*- (-?\d+)", (npz.parent / "Pendulum-v1" / "args.yml").read_text()).group(1))
-        runs[(npz.parent.parent.name, seed)] = np.load(npz)["results"]
+        args_yml = (npz.parent / "Pendulum-v1" / "args.yml").read_text()
+        used = (zoo_argument(args_yml, "eval_episodes"), zoo_argument(args_yml, "n_eval_envs"))
+        if used != (n_episodes, n_envs):
+            raise SystemExit(
+                f"error: {npz.parent} evaluated {used[0]} episodes on {used[1]} envs, not --eval-episodes "
+                f"{n_episodes} on --n-eval-envs {n_envs}: its episodes start elsewhere"
+            )
+        runs[(npz.parent.parent.name, zoo_argument(args_yml, "seed"))] = np.load(npz)["results"]
     if not runs:
         raise SystemExit(f"error: no Pendulum-v1 runs (<algo>/Pendulum-v1_<n>/evaluations.npz) under {folder}")
     return runs
@@ -223,7 +238,11 @@ def main() -> None:
         raise SystemExit(f"error: --discounts must lie in (0, 1), got {args.discounts}")
     if not 1 <= args.from_evaluation <= args.evaluations:
         raise SystemExit(f"error: --from-evaluation must lie in 1..{args.evaluations}, got {args.from_evaluation}")
-    runs = {(folder, *key): value for folder in args.runs for key, value in runs_in(folder).items()}  # fail early
+    runs = {  # read first: a bad folder fails before the work
+        (folder, *key): value
+        for folder in args.runs
+        for key, value in runs_in(folder, args.eval_episodes, args.n_eval_envs).items()
+    }
     missing = sorted({seed for _, _, seed in runs} - set(args.seeds))
     if missing:
         raise SystemExit(f"error: the runs hold seeds {missing} that --seeds lacks")

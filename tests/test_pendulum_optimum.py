@@ -83,3 +83,18 @@ def test_the_swapped_in_truth_is_pendulums(optimum):
     value = components.grid_value(grid)(th.tensor([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]))
     assert value[0] > value[1]  # upright and still is worth more than hanging down
     assert float(value[0]) == pytest.approx(0.0, abs=1.0)  # and costs next to nothing
+
+
+def test_it_refuses_runs_whose_evaluations_started_elsewhere(optimum, tmp_path):
+    run = tmp_path / "criticpi2" / "Pendulum-v1_1"
+    (run / "Pendulum-v1").mkdir(parents=True)
+    np.savez(run / "evaluations.npz", results=np.zeros((2, 5)))
+    args = (  # as rl-zoo3 writes them: an OrderedDict's pairs
+        "!!python/object/apply:collections.OrderedDict\n"
+        "- - - eval_episodes\n    - 5\n  - - n_eval_envs\n    - {}\n  - - seed\n    - 3\n"
+    )
+    (run / "Pendulum-v1" / "args.yml").write_text(args.format(5))
+    assert list(optimum.runs_in(str(tmp_path), 5, 5)) == [("criticpi2", 3)]
+    (run / "Pendulum-v1" / "args.yml").write_text(args.format(1))  # one eval env: other starts
+    with pytest.raises(SystemExit, match="5 episodes on 1 envs"):
+        optimum.runs_in(str(tmp_path), 5, 5)
