@@ -30,21 +30,22 @@ from sb3_criticpi2.provenance import write_results
 PARTS = ("dynamics", "reward", "critic")
 
 
+def _true_step(obs: th.Tensor, action: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """:return: Pendulum-v1's next angle, next angular velocity and reward for normalised actions, (N,) each."""
+    theta = th.atan2(obs[:, 1], obs[:, 0])
+    stepped = optimum.step(theta.double().numpy(), obs[:, 2].double().numpy(), 2.0 * action[:, 0].double().numpy())
+    return tuple(th.as_tensor(x, dtype=obs.dtype) for x in stepped)
+
+
 def true_dynamics(obs: th.Tensor, action: th.Tensor) -> th.Tensor:
     """:return: Pendulum-v1's next observation for normalised actions in [-1, 1], (N, 3)."""
-    theta = th.atan2(obs[:, 1], obs[:, 0])
-    next_theta, next_omega, _ = optimum.step(
-        theta.double().numpy(), obs[:, 2].double().numpy(), 2.0 * action[:, 0].double().numpy()
-    )
-    next_theta, next_omega = th.as_tensor(next_theta, dtype=obs.dtype), th.as_tensor(next_omega, dtype=obs.dtype)
+    next_theta, next_omega, _ = _true_step(obs, action)
     return th.stack([th.cos(next_theta), th.sin(next_theta), next_omega], dim=-1)
 
 
 def true_outcome(obs: th.Tensor, action: th.Tensor, next_obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """:return: Pendulum-v1's reward of the step and no termination, (N,) each."""
-    theta = th.atan2(obs[:, 1], obs[:, 0])
-    _, _, reward = optimum.step(theta.double().numpy(), obs[:, 2].double().numpy(), 2.0 * action[:, 0].double().numpy())
-    return th.as_tensor(reward, dtype=obs.dtype), th.zeros(obs.shape[0], dtype=th.bool)
+    return _true_step(obs, action)[2], th.zeros(obs.shape[0], dtype=th.bool)
 
 
 def grid_value(grid: optimum.ValueGrid) -> Callable[[th.Tensor], th.Tensor]:

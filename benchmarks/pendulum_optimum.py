@@ -252,9 +252,9 @@ def main() -> None:
     controllers += [(f"gamma {gamma:g}, grid {args.discount_grid}", args.discount_grid, gamma) for gamma in args.discounts]
     results: dict[str, dict] = {}
     returns_of: dict[str, dict[int, np.ndarray]] = {}
+    shape = (args.evaluations, args.eval_episodes, args.n_eval_envs)
     for name, size, gamma in controllers:
         grid = ValueGrid(size, gamma=gamma)
-        shape = (args.evaluations, args.eval_episodes, args.n_eval_envs)
         returns_of[name] = {seed: evaluation_returns(grid, seed, *shape) for seed in args.seeds}
         late = np.array([r[first:].mean(axis=1) for r in returns_of[name].values()])  # (seeds, late evaluations)
         results[name] = {
