@@ -115,7 +115,6 @@ def main() -> None:
     shape = (last, args.eval_episodes, args.n_eval_envs)
     best = optimum.evaluation_returns(optimum.ValueGrid(args.grid), args.seed, *shape)[first - 1 :]  # (E, episodes)
     critic_grid = optimum.ValueGrid(args.grid, gamma=model.policy.gamma)
-    hard = best < args.hard
     results = {}
     for swap in [(), *[(part,) for part in PARTS], PARTS]:
         env = optimum.evaluation_envs(args.seed, args.n_eval_envs)
@@ -126,19 +125,19 @@ def main() -> None:
                 for _ in range(last)
             ]
         )[first - 1 :]  # (E, episodes)
-        regret = best - returns
+        row = optimum.compare(best, returns, 0, -250.0, args.hard)  # every evaluation played counts
         name = "+".join(swap) or "learned"
         results[name] = {
-            "mean": float(returns.mean()),
-            "below_-250": int((returns.mean(axis=1) < -250).sum()),
-            "regret_hard_starts": float(regret[hard].mean()),
-            "regret_other_starts": float(regret[~hard].mean()),
+            "mean": row["late_mean"],
+            "below_-250": row["late_below_threshold"],
+            "regret_hard_starts": row["late_regret_hard_starts"],
+            "regret_other_starts": row["late_regret_other_starts"],
             "returns": returns.tolist(),
         }
         print(
-            f"{name}: mean {returns.mean():.1f}, {results[name]['below_-250']} of {len(returns)} evaluations "
-            f"below -250, regret per episode {regret[hard].mean():.1f} on {hard.sum()} hard starts, "
-            f"{regret[~hard].mean():.1f} on the others",
+            f"{name}: mean {row['late_mean']:.1f}, {row['late_below_threshold']} of {row['late_evaluations']} "
+            f"evaluations below -250, regret per episode {row['late_regret_hard_starts']:.1f} on "
+            f"{row['late_hard_starts']} hard starts, {row['late_regret_other_starts']:.1f} on the others",
             flush=True,
         )
     if args.output:
