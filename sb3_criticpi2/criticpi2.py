@@ -25,6 +25,7 @@ from torch.nn import functional as F
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
 from sb3_criticpi2.colored_noise import ColoredNoise
 from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_limit
+from sb3_criticpi2.expectile import expectile_loss
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig, imagine_returns
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
@@ -126,6 +127,10 @@ class CriticPI2(OffPolicyAlgorithm):
     :param exploration_noise_beta: colour of the exploration noise, the exponent of its power spectrum
         ``1 / f^beta`` (:mod:`sb3_criticpi2.colored_noise`): 0 (default) independent Gaussian steps, 1 pink
         noise, 2 red noise. The std per step stays ``exploration_noise``; one sequence per episode
+    :param critic_expectile: ``tau`` of the critic's loss, in (0, 1): the critic fits the
+        ``tau``-expectile of its targets (:mod:`sb3_criticpi2.expectile`; IQL's value loss). 0.5
+        (default): the mean squared error of eq. 15. Above 0.5 the critic leans from the exploring
+        behaviour's value towards that of its better draws
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -196,6 +201,7 @@ class CriticPI2(OffPolicyAlgorithm):
         actor_std: float = 0.1,
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
+        critic_expectile: float = 0.5,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,
@@ -227,6 +233,14 @@ class CriticPI2(OffPolicyAlgorithm):
                 "sb3_criticpi2.zoo.preprocess_schedules"
             )
         check_number("exploration_noise_beta", exploration_noise_beta, high=2.0, meaning="0 white, 1 pink, 2 red")
+        if (
+            isinstance(critic_expectile, bool)
+            or not isinstance(critic_expectile, numbers.Real)
+            or not 0 < critic_expectile < 1
+        ):
+            raise ValueError(
+                f"critic_expectile must be a number in (0, 1) (0.5: the mean squared error), got {critic_expectile!r}"
+            )
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
@@ -283,6 +297,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.actor_std = actor_std
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
+        self.critic_expectile = float(critic_expectile)
         self.vtrace_steps = vtrace_steps
         self.recent_window = recent_window
         self.recent_fraction = recent_fraction
@@ -778,7 +793,7 @@ class CriticPI2(OffPolicyAlgorithm):
                             self.c_bar,
                         )
                 predicted = policy.critic(obs0)
-                critic_loss = F.mse_loss(predicted, targets)
+                critic_loss = expectile_loss(predicted, targets, self.critic_expectile)
                 losses.append(critic_loss)
                 logs["critic_loss"].append(critic_loss.item())
                 logs["value"].append(predicted.mean().item())
