@@ -68,7 +68,10 @@ class CriticPI2(OffPolicyAlgorithm):
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: learning rate of every network (Adam), or a schedule of the progress remaining
     :param buffer_size: size of the replay buffer
-    :param learning_starts: env steps of uniformly random actions before planning and learning start
+    :param learning_starts: env steps of uniformly random actions before planning starts. As in SB3, the
+        first updates come after the first ``train_freq`` round that ends with more than ``learning_starts``
+        steps: with the defaults at step 500, so steps 250-499 are planned with untrained networks
+        (``learning_starts=249`` trains at 250; measured no better, docs/algorithm.md)
     :param batch_size: minibatch size of every update
     :param tau: Polyak coefficient of the critic's target network
     :param gamma: discount factor of the critic and of the imagined trajectories; ``"auto"``: from the

@@ -161,6 +161,36 @@ def test_recent_window_reaches_the_sampler_and_bad_values_fail(monkeypatch):
     assert [c[3] for c in calls] == pytest.approx([0.4, 0.2, 0.0])  # updates after 100, 150, 200 of 200 steps
 
 
+def test_updates_follow_sb3s_schedule_after_the_random_steps(monkeypatch):
+    # As in SB3's off-policy loop: learning_starts random steps, then planning; the first updates after
+    # the first train_freq round that ends with more than learning_starts steps. With learning_starts =
+    # train_freq (the defaults: 250 and 250), the second round is planned with untrained networks.
+    events = []
+    train, plan = CriticPI2.train, CriticPI2Policy.plan
+
+    def recording_train(self, *args, **kwargs):
+        events.append(("train", self.num_timesteps))
+        return train(self, *args, **kwargs)
+
+    def recording_plan(self, *args, **kwargs):
+        events.append(("plan", None))
+        return plan(self, *args, **kwargs)
+
+    monkeypatch.setattr(CriticPI2, "train", recording_train)
+    monkeypatch.setattr(CriticPI2Policy, "plan", recording_plan)
+    for algo in (CriticPI2, PI2, MPC):
+        events.clear()
+        algo("MlpPolicy", "InvertedPendulum-v5", seed=0, **FAST).learn(150)  # train_freq = learning_starts = 50
+        assert [e for e in events if e[0] == "train"] == [("train", 100), ("train", 150)], algo
+        assert events.index(("train", 100)) == 50, algo  # 50 random steps, 50 planned, then the updates
+        assert events.count(("plan", None)) == 100, algo
+    # One step less: the first round's last step is planned, and its updates follow at once.
+    events.clear()
+    make_model(learning_starts=49).learn(100)
+    assert [e for e in events if e[0] == "train"] == [("train", 50), ("train", 100)]
+    assert events.index(("train", 50)) == 1
+
+
 def test_learns_inverted_pendulum():
     """
     A fixed seed and a short budget, with the env's entry of ``hyperparams/criticpi2.yml`` (the
