@@ -64,6 +64,7 @@ def test_the_learned_reward_beats_the_mean_on_new_steps(hopper_model):
     model, _ = hopper_model
     env = gym.make(ENV)
     obs, _ = env.reset(seed=7)
+    env.action_space.seed(7)  # the same held-out steps on every run
     rows = []
     for _ in range(500):
         action = env.action_space.sample()
