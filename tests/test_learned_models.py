@@ -32,25 +32,29 @@ def hopper_model(tmp_path_factory):
     return model, folder
 
 
-def fresh_transitions(n_steps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Random-action transitions of new episodes: next observations and whether the step fell (terminated)."""
+def fresh_transitions(n_steps: int, seed: int) -> tuple[np.ndarray, ...]:
+    """
+    Random-action transitions of new episodes, seeded.
+
+    :return: observations, actions, next observations, rewards and whether the step fell (terminated)
+    """
     env = gym.make(ENV)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    next_obs, fell = [], []
+    rows = []
     for _ in range(n_steps):
-        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        next_obs.append(obs)
-        fell.append(terminated)
-        if terminated or truncated:
-            obs, _ = env.reset()
-    return np.array(next_obs, dtype=np.float32), np.array(fell)
+        action = env.action_space.sample()
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        rows.append((obs, action, next_obs, reward, terminated))
+        obs = env.reset()[0] if terminated or truncated else next_obs
+    *arrays, fell = (np.array(x) for x in zip(*rows, strict=True))
+    return (*(a.astype(np.float32) for a in arrays), fell)
 
 
 def test_the_learned_termination_fires_on_hoppers_falls(hopper_model):
     model, _ = hopper_model
     assert model.policy.reward_model.learns_terminations
-    next_obs, fell = fresh_transitions(3_000, seed=123)
+    _, _, next_obs, _, fell = fresh_transitions(3_000, seed=123)
     assert fell.sum() >= 50, "random Hopper episodes end by falling"
     with th.no_grad():
         predicted = model.policy.reward_model.terminated(th.as_tensor(next_obs)).numpy()
@@ -62,16 +66,7 @@ def test_the_learned_termination_fires_on_hoppers_falls(hopper_model):
 
 def test_the_learned_reward_beats_the_mean_on_new_steps(hopper_model):
     model, _ = hopper_model
-    env = gym.make(ENV)
-    obs, _ = env.reset(seed=7)
-    env.action_space.seed(7)  # the same held-out steps on every run
-    rows = []
-    for _ in range(500):
-        action = env.action_space.sample()
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        rows.append((obs, action, next_obs, reward))
-        obs = env.reset()[0] if terminated or truncated else next_obs
-    o, a, n, r = (np.array(x, dtype=np.float32) for x in zip(*rows, strict=True))
+    o, a, n, r, _ = fresh_transitions(500, seed=7)
     with th.no_grad():
         predicted = model.policy.reward_model.reward(th.as_tensor(o), th.as_tensor(a), th.as_tensor(n)).numpy()
     assert np.mean((predicted - r) ** 2) / np.var(r) < 0.3
@@ -144,7 +139,7 @@ def test_the_termination_classifier_waits_for_a_termination(tmp_path):
     model = CriticPI2("MlpPolicy", ENV, reward_model="learned", learning_starts=50, train_freq=50, gradient_steps=2, seed=0)
     head = model.policy.reward_model
     assert not head.learns_terminations
-    falls = th.as_tensor(fresh_transitions(200, seed=1)[0])
+    falls = th.as_tensor(fresh_transitions(200, seed=1)[2])
     assert not head.terminated(falls).any(), "an untrained classifier that is off predicts nothing"
     model.save(tmp_path / "off")
     assert not CriticPI2.load(tmp_path / "off").policy.reward_model.learns_terminations
