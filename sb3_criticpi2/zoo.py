@@ -176,17 +176,21 @@ def register() -> None:
     Add our algorithms and their samplers to rl-zoo3's shared tables (train, enjoy, record_video), and
     our schedule keys (:data:`SCHEDULE_KEYS`) to its ExperimentManager's conversion of ``lin_`` strings.
 
-    The ExperimentManager's evaluations (``--eval-freq``) then run at the start of a rollout, after the
-    update of the steps before them (:class:`~sb3_criticpi2.callbacks.RolloutEvalCallback`), for every
-    algorithm it trains: the evaluation at step ``t`` scores the model trained on the first ``t`` steps.
+    The ExperimentManager's evaluations (``--eval-freq``) and checkpoints (``--save-freq``) then run at
+    the start of a rollout, after the update of the steps before them
+    (:class:`~sb3_criticpi2.callbacks.RolloutEvalCallback`,
+    :class:`~sb3_criticpi2.callbacks.RolloutCheckpointCallback`), for every algorithm it trains: the
+    evaluation at step ``t`` scores the model trained on the first ``t`` steps, and the checkpoint of
+    step ``t`` is that model.
     """
     from rl_zoo3 import exp_manager, hyperparams_opt, utils
     from rl_zoo3.exp_manager import ExperimentManager
 
-    from sb3_criticpi2.callbacks import RolloutEvalCallback
+    from sb3_criticpi2.callbacks import RolloutCheckpointCallback, RolloutEvalCallback
 
     utils.ALGOS.update(ALGORITHMS)
     exp_manager.EvalCallback = RolloutEvalCallback  # type: ignore[misc]
+    exp_manager.CheckpointCallback = RolloutCheckpointCallback  # type: ignore[misc]
     if not hasattr(ExperimentManager, "_zoo_preprocess_schedules"):
         ExperimentManager._zoo_preprocess_schedules = staticmethod(ExperimentManager._preprocess_schedules)
         ExperimentManager._preprocess_schedules = staticmethod(preprocess_schedules)

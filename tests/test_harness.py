@@ -13,7 +13,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback, StopTrainingOnRewardThreshold
 from stable_baselines3.common.monitor import Monitor
 
-from sb3_criticpi2 import RolloutEvalCallback, benchmark, enjoy, report, train
+from sb3_criticpi2 import CriticPI2, RolloutEvalCallback, benchmark, enjoy, report, train
 from sb3_criticpi2.zoo import ALGORITHMS, HYPERPARAMS_DIR
 
 ENV = "InvertedPendulum-v5"
@@ -77,6 +77,17 @@ def test_an_evaluation_scores_the_update_before_it(callback_class, expected, tmp
     model.learn(200, callback=evaluation)
     assert seen == expected
     assert list(evaluation.evaluations_timesteps) == [step for step, _ in expected]
+
+
+def test_a_checkpoint_holds_the_update_of_its_steps(tmp_path):
+    """``--save-freq`` checkpoints at a rollout start: the model of 200 steps holds the update at 200."""
+    train.main(["--algo", "criticpi2", "--env", ENV, "-f", str(tmp_path), *SHORT, "--save-freq", "100", "-params", *PARAMS])
+    run = tmp_path / "criticpi2" / f"{ENV}_1"
+    # Updates run after the rollouts that end at 200 and 300 steps (learning_starts 100); SB3's
+    # CheckpointCallback saves inside the env step, before the update: 0 updates at 200.
+    assert sorted(p.name for p in run.glob("rl_model_*")) == ["rl_model_100_steps.zip", "rl_model_200_steps.zip"]
+    checkpoint = CriticPI2.load(run / "rl_model_200_steps.zip")
+    assert (checkpoint.num_timesteps, checkpoint._n_updates) == (200, 5)
 
 
 def test_an_evaluation_between_rollouts_runs_at_the_next_rollout_start(tmp_path):
