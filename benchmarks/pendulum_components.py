@@ -65,12 +65,21 @@ class SwappedPlanner:
     :param model: the trained model (learned reward)
     :param swap: the parts to swap (of :data:`PARTS`)
     :param grid: the discounted values the critic's swap reads
+    :param value: another critic for the critic's swap instead, (N, 3) -> (N,)
     """
 
-    def __init__(self, model: CriticPI2, swap: tuple[str, ...], grid: optimum.ValueGrid):
+    def __init__(
+        self,
+        model: CriticPI2,
+        swap: tuple[str, ...],
+        grid: optimum.ValueGrid | None = None,
+        value: Callable[[th.Tensor], th.Tensor] | None = None,
+    ):
+        if "critic" in swap and (grid is None) == (value is None):
+            raise ValueError("SwappedPlanner: the critic's swap reads either a grid or a value function")
         self.policy = model.policy
         self.swap = swap
-        self.value = grid_value(grid)
+        self.value = value if grid is None else grid_value(grid)
 
     def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
         """:return: the planned actions in the env's units, (n_envs, 1)."""

@@ -1,0 +1,214 @@
+"""
+Whether a Pendulum-v1 checkpoint's misses come from the critic's targets or from its fit: refit the
+critic from scratch on the checkpoint's own replay data with n-step targets of other lengths, read
+each critic against the discounted optimum's value, and replay one of the benchmark's evaluations
+with it in the planner (the checkpoint's dynamics model, reward head, actor and planner otherwise).
+
+Critics refit with other initial weights and batches agree with each other where the truth differs
+from them: then the targets decide the values, not the fit. The run needs consistent checkpoints
+and its replay buffer (``--save-freq``, ``--save-replay-buffer``; docs/harness.md); the refit reads
+the checkpoint's first ``num_timesteps`` steps of that buffer, the data it was trained on.
+
+Example (seed 15 of the class defaults misses the evaluation at 4,500 steps; the benchmark passes the
+last two flags to the zoo)::
+
+    python -m sb3_criticpi2.benchmark --suite --algos criticpi2 --envs Pendulum-v1 --seeds 15 \
+        --save-freq 500 --save-replay-buffer -f logs/refit
+    python benchmarks/pendulum_critic_refit.py logs/refit/criticpi2/Pendulum-v1_1/rl_model_4500_steps.zip \
+        --replay-buffer logs/refit/criticpi2/Pendulum-v1_1/replay_buffer.pkl --seed 15 --vtrace-steps 5 10 20
+"""
+
+import argparse
+
+import numpy as np
+import pendulum_optimum as optimum  # this folder's scripts: the grids, the evaluation episodes, the planner
+import torch as th
+from pendulum_components import SwappedPlanner
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.utils import polyak_update
+
+from sb3_criticpi2 import CriticPI2
+from sb3_criticpi2.expectile import expectile_loss
+from sb3_criticpi2.policies import ValueCritic
+from sb3_criticpi2.provenance import write_results
+from sb3_criticpi2.vtrace import bootstrap_observations, nstep_targets
+
+
+def load_checkpoint(path: str, replay_buffer: str) -> CriticPI2:
+    """
+    :param path: a saved Critic PI2 model of Pendulum-v1 with a learned reward and n-step critic targets
+    :param replay_buffer: the run's replay buffer, saved at or after the checkpoint
+    :return: the model, its buffer cut to the steps it was trained on
+    """
+    model = CriticPI2.load(path, device="cpu")
+    if model.policy.reward_model is None:
+        raise SystemExit("error: the model plans with a known reward; Pendulum-v1's benchmark runs learn it")
+    if model.value_expansion > 0 or model.vtrace_target != "behaviour" or min(model.rho_bar, model.c_bar) < 1.0:
+        raise SystemExit(
+            "error: the model's critic learns other than n-step targets (value_expansion > 0, or V-trace with "
+            "clipped ratios); this refits n-step targets only"
+        )
+    if model.recent_window is not None:
+        raise SystemExit("error: the model samples a recent window (recent_window); this refits uniform batches only")
+    model.load_replay_buffer(replay_buffer)
+    buffer = model.replay_buffer
+    steps = model.num_timesteps // buffer.n_envs
+    if buffer.full:
+        raise SystemExit("error: the replay buffer wrapped, so its first steps are gone; rerun with a larger buffer_size")
+    if buffer.pos < steps:
+        raise SystemExit(
+            f"error: the replay buffer holds {buffer.pos} steps per env, fewer than the checkpoint's {steps}: "
+            "it was saved before the checkpoint"
+        )
+    buffer.pos = steps  # sample_sequences draws from the first pos steps only
+    return model
+
+
+def refit_critic(model: CriticPI2, vtrace_steps: int, updates: int, seed: int) -> ValueCritic:
+    """
+    Train a critic of the model's architecture from new initial weights on its replay data, as
+    ``CriticPI2.train`` does: batches of ``batch_size`` sequences, n-step targets (eq. 15 with every
+    ratio 1) bootstrapping from a Polyak-averaged target critic, the model's loss, learning rate and τ.
+
+    :param model: the checkpoint (:func:`load_checkpoint`)
+    :param vtrace_steps: the targets' length n
+    :param updates: gradient steps
+    :param seed: seeds the initial weights and the batches
+    :return: the critic (its value normaliser and bounds are the model's)
+    """
+    policy = model.policy
+    th.manual_seed(seed)
+    critic, target = (
+        ValueCritic(
+            model.observation_space.shape[0],
+            policy.obs_normalizer,
+            policy.value_bounds,
+            policy.net_arch["critic"],
+            policy.activation_fn,
+        )
+        for _ in range(2)
+    )
+    target.load_state_dict(critic.state_dict())
+    target.requires_grad_(False)
+    optimizer = th.optim.Adam(critic.parameters(), lr=policy.optimizer.param_groups[0]["lr"])
+    buffer = model.replay_buffer
+    buffer.rng = np.random.RandomState(seed)
+    for _ in range(updates):
+        seq = buffer.sample_sequences(model.batch_size, vtrace_steps, model._vec_normalize_env)
+        with th.no_grad():
+            bootstrap = target.bounded(bootstrap_observations(seq.next_observations.float(), seq.mask))  # (B,)
+            targets = nstep_targets(bootstrap, seq.rewards, seq.terminations, seq.mask, model.gamma)  # (B,)
+        loss = expectile_loss(critic(seq.observations[:, 0].float()), targets, model.critic_expectile)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        polyak_update(critic.parameters(), target.parameters(), model.tau)
+    return critic
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    """:return: the ranks of a sample, ties sharing their mean rank (the grid's values are symmetric), (N,)."""
+    rank = np.empty(len(x))
+    rank[np.argsort(x, kind="stable")] = np.arange(len(x))
+    _, tie, count = np.unique(x, return_inverse=True, return_counts=True)
+    return (np.bincount(tie, weights=rank) / count)[tie]
+
+
+def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """:return: Spearman's rank correlation of two samples, (N,) each."""
+    return float(np.corrcoef(ranks(a), ranks(b))[0, 1])
+
+
+def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float]:
+    """
+    :param values: a critic's values on the grid's points, (n, n) over (angle, angular velocity)
+    :param grid: the discounted optimum's values, with the critic's discount
+    :return: the rank correlation with the truth over the grid and near the bottom (``|theta| > pi - 0.6``,
+        ``|omega| < 2``, where the hard starts lie), and the mean error there and near the top
+        (``|theta| < 0.3``, ``|omega| < 1``)
+    """
+    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")  # (n, n) each
+    true = grid.values[0]
+    bottom = (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
+    top = (np.abs(theta) < 0.3) & (np.abs(omega) < 1.0)
+    error = values - true
+    return {
+        "rank_correlation": rank_correlation(values.ravel(), true.ravel()),
+        "rank_correlation_bottom": rank_correlation(values[bottom], true[bottom]),
+        "error_bottom": float(error[bottom].mean()),
+        "error_top": float(error[top].mean()),
+    }
+
+
+def grid_values(critic: ValueCritic, grid: optimum.ValueGrid) -> np.ndarray:
+    """:return: the critic's bounded values on the grid's points, (n, n)."""
+    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")
+    obs = th.as_tensor(np.stack([np.cos(theta), np.sin(theta), omega], axis=-1).reshape(-1, 3), dtype=th.float32)
+    with th.no_grad():
+        return critic.bounded(obs).numpy().reshape(theta.shape)
+
+
+class Still:
+    """Zero torque, with SB3's ``predict`` signature: it plays the evaluations before the one replayed."""
+
+    def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
+        """:return: zero actions, (n_envs, 1)."""
+        return np.zeros((len(observation), 1), dtype=np.float32), None
+
+
+def play_evaluation(planner: SwappedPlanner, seed: int, evaluation: int, episodes: int, n_envs: int) -> np.ndarray:
+    """:return: the episode returns of the benchmark's evaluation number ``evaluation`` (from 1) of ``seed``, (episodes,)."""
+    env = optimum.evaluation_envs(seed, n_envs)
+    # The evaluations before it draw the starts of the ones after. Every episode lasts 200 steps, so the
+    # starts do not depend on the actions: zero torque draws them quickly.
+    for _ in range(evaluation - 1):
+        evaluate_policy(Still(), env, n_eval_episodes=episodes)
+    return np.array(evaluate_policy(planner, env, n_eval_episodes=episodes, return_episode_rewards=True)[0])
+
+
+def main() -> None:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("model", help="a consistent checkpoint of a Pendulum-v1 run (--save-freq)")
+    parser.add_argument("--replay-buffer", required=True, help="the run's replay_buffer.pkl (--save-replay-buffer)")
+    parser.add_argument("--seed", type=int, required=True, help="the benchmark seed whose evaluation episodes to play")
+    parser.add_argument("--eval-freq", type=int, default=500, help="the run's evaluation interval (the suite's)")
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--n-eval-envs", type=int, default=5)
+    parser.add_argument("--vtrace-steps", type=int, nargs="+", default=[5, 10, 20], help="target lengths to refit with")
+    parser.add_argument("--fits", type=int, default=1, help="critics per length, each from other weights and batches")
+    parser.add_argument("--updates", type=int, default=3000, help="gradient steps per critic")
+    parser.add_argument("--grid", type=int, default=101, help="grid points per axis of the discounted optimum")
+    parser.add_argument("--output", default=None, help="write the results as JSON here")
+    args = parser.parse_args()
+    if min(args.vtrace_steps) < 1 or args.fits < 1 or args.updates < 1:
+        raise SystemExit("error: --vtrace-steps, --fits and --updates must be positive")
+    th.set_num_threads(1)
+    model = load_checkpoint(args.model, args.replay_buffer)
+    evaluation = model.num_timesteps // args.eval_freq
+    if evaluation < 1 or evaluation * args.eval_freq != model.num_timesteps:
+        raise SystemExit(f"error: the checkpoint's {model.num_timesteps} steps are not an evaluation step of --eval-freq")
+    grid = optimum.ValueGrid(args.grid, gamma=model.gamma)
+    critics = {"learned": model.policy.critic}
+    for n in args.vtrace_steps:
+        for fit in range(args.fits):
+            critics[f"n={n} fit {fit}"] = refit_critic(model, n, args.updates, seed=fit)
+    results = {}
+    for name, critic in critics.items():
+        row = critic_error(grid_values(critic, grid), grid)
+        planner = SwappedPlanner(model, ("critic",), value=critic.bounded)
+        returns = play_evaluation(planner, args.seed, evaluation, args.eval_episodes, args.n_eval_envs)
+        results[name] = {**row, "mean": float(returns.mean()), "returns": returns.tolist()}
+        episodes = ", ".join(f"{r:.0f}" for r in returns)
+        print(
+            f"{name}: evaluation at {model.num_timesteps} steps {returns.mean():.1f} ({episodes}); rank correlation "
+            f"with the truth {row['rank_correlation']:.2f}, near the bottom {row['rank_correlation_bottom']:.2f}; "
+            f"error near the bottom {row['error_bottom']:.1f}, near the top {row['error_top']:.1f}",
+            flush=True,
+        )
+    if args.output:
+        write_results(args.output, {"args": vars(args), "steps": model.num_timesteps, "results": results})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""``benchmarks/pendulum_critic_refit.py``: a checkpoint's data, the refit critic's targets, its error against the truth."""
+
+import benchmark_scripts
+import numpy as np
+import pytest
+import torch as th
+from fast_settings import FAST
+
+from sb3_criticpi2 import CriticPI2
+
+
+@pytest.fixture(scope="module")
+def refit():
+    return benchmark_scripts.load("pendulum_critic_refit")
+
+
+def pendulum_model(**kwargs) -> CriticPI2:
+    return CriticPI2("MlpPolicy", "Pendulum-v1", seed=0, **{**FAST, **kwargs})
+
+
+def test_a_checkpoint_reads_the_steps_it_was_trained_on(refit, tmp_path):
+    model = pendulum_model()
+    model.learn(100)
+    model.save(tmp_path / "at_100")
+    model.save_replay_buffer(tmp_path / "buffer_100")
+    model.learn(50, reset_num_timesteps=False)
+    model.save(tmp_path / "at_150")
+    model.save_replay_buffer(tmp_path / "buffer_150")
+
+    checkpoint = refit.load_checkpoint(str(tmp_path / "at_100.zip"), str(tmp_path / "buffer_150.pkl"))
+    assert checkpoint.replay_buffer.size() == 100
+    assert checkpoint.replay_buffer.observations[:100] == pytest.approx(model.replay_buffer.observations[:100])
+    with pytest.raises(SystemExit, match="holds 100 steps per env, fewer than the checkpoint's 150"):
+        refit.load_checkpoint(str(tmp_path / "at_150.zip"), str(tmp_path / "buffer_100.pkl"))
+
+
+def test_a_checkpoint_with_other_critic_targets_is_refused(refit, tmp_path):
+    pendulum_model(value_expansion=2).save(tmp_path / "imagined")
+    with pytest.raises(SystemExit, match="n-step targets only"):
+        refit.load_checkpoint(str(tmp_path / "imagined.zip"), str(tmp_path / "unread.pkl"))
+
+
+def test_the_refit_critic_reaches_the_n_step_fixed_point(refit):
+    """One state, reward -1 at every step, no end: V = -1 / (1 - gamma) = -2 for gamma 0.5, whatever n."""
+    model = pendulum_model(gamma=0.5, learning_rate=1e-2, batch_size=16)
+    buffer = model.replay_buffer
+    obs = np.array([[0.3, -0.2, 0.5]], dtype=np.float32)
+    for _ in range(40):
+        buffer.add(obs, obs, np.zeros((1, 1), dtype=np.float32), np.array([-1.0]), np.array([False]), [{}])
+    critic = refit.refit_critic(model, vtrace_steps=3, updates=600, seed=0)
+    with th.no_grad():
+        # Without the bootstrap the 3-step return is -1.75; with gamma^n misapplied, another value.
+        assert float(critic.bounded(th.as_tensor(obs))) == pytest.approx(-2.0, abs=0.1)
+
+
+def test_tied_values_share_their_rank(refit):
+    assert refit.ranks(np.array([3.0, 1.0, 3.0, 2.0])) == pytest.approx([2.5, 0.0, 2.5, 1.0])
+
+
+def test_the_critic_error_reads_the_bottom_and_the_top(refit):
+    optimum = benchmark_scripts.load("pendulum_optimum")
+    grid = optimum.ValueGrid(41, gamma=0.9)
+    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")
+    bottom = (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
+    low_at_the_bottom = grid.values[0] - 50.0 * bottom
+    row = refit.critic_error(low_at_the_bottom, grid)
+    assert row["error_bottom"] == pytest.approx(-50.0) and row["error_top"] == pytest.approx(0.0)
+    assert row["rank_correlation_bottom"] == pytest.approx(1.0)  # a shift keeps the order there
+    assert refit.critic_error(grid.values[0], grid)["rank_correlation"] == pytest.approx(1.0)
