@@ -41,6 +41,11 @@ def load_checkpoint(path: str, replay_buffer: str) -> CriticPI2:
     :return: the model, its buffer cut to the steps it was trained on
     """
     model = CriticPI2.load(path, device="cpu")
+    if model.observation_space.shape != (3,) or model.action_space.shape != (1,):
+        raise SystemExit(
+            f"error: the model's observations {model.observation_space.shape} and actions {model.action_space.shape} "
+            "are not Pendulum-v1's (3,) and (1,)"
+        )
     if model.policy.reward_model is None:
         raise SystemExit("error: the model plans with a known reward; Pendulum-v1's benchmark runs learn it")
     if model.value_expansion > 0 or model.vtrace_target != "behaviour" or min(model.rho_bar, model.c_bar) < 1.0:

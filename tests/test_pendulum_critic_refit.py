@@ -34,10 +34,13 @@ def test_a_checkpoint_reads_the_steps_it_was_trained_on(refit, tmp_path):
         refit.load_checkpoint(str(tmp_path / "at_150.zip"), str(tmp_path / "buffer_100.pkl"))
 
 
-def test_a_checkpoint_with_other_critic_targets_is_refused(refit, tmp_path):
+def test_a_checkpoint_with_other_critic_targets_or_of_another_env_is_refused(refit, tmp_path):
     pendulum_model(value_expansion=2).save(tmp_path / "imagined")
     with pytest.raises(SystemExit, match="n-step targets only"):
         refit.load_checkpoint(str(tmp_path / "imagined.zip"), str(tmp_path / "unread.pkl"))
+    CriticPI2("MlpPolicy", "MountainCarContinuous-v0", seed=0, **FAST).save(tmp_path / "car")
+    with pytest.raises(SystemExit, match=r"observations \(2,\) .* not Pendulum-v1's"):
+        refit.load_checkpoint(str(tmp_path / "car.zip"), str(tmp_path / "unread.pkl"))
 
 
 def test_the_refit_critic_reaches_the_n_step_fixed_point(refit):
