@@ -124,6 +124,72 @@ def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ranks(a), ranks(b))[0, 1])
 
 
+def near_bottom(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """:return: whether each state lies near the bottom, where the hard starts lie: ``|theta| > pi - 0.6``, ``|omega| < 2``."""
+    return (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
+
+
+def near_top(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """:return: whether each state lies near the top, swung up: ``|theta| < 0.3``, ``|omega| < 1``."""
+    return (np.abs(theta) < 0.3) & (np.abs(omega) < 1.0)
+
+
+def swing_ups(model: CriticPI2) -> list[dict[str, int | bool]]:
+    """
+    The data the critic learns the bottom from: each episode of the checkpoint's replay data, whether it
+    starts near the bottom, the steps it takes to reach the top, and its transitions near the bottom.
+
+    :param model: the checkpoint (:func:`load_checkpoint`), one env
+    :return: a row per episode, in the order collected: its first step, ``hard_start``, ``steps_to_top``
+        (-1 where it never gets there) and ``bottom_steps``
+    """
+    buffer = model.replay_buffer
+    if buffer.n_envs != 1:
+        raise SystemExit(f"error: the replay buffer holds {buffer.n_envs} envs' steps; this reads one env's")
+    obs = buffer.observations[: buffer.pos, 0]  # (T, 3): cos, sin, omega
+    theta, omega = np.arctan2(obs[:, 1], obs[:, 0]), obs[:, 2]  # (T,) each
+    bottom, top = near_bottom(theta, omega), near_top(theta, omega)
+    ends = np.flatnonzero((buffer.dones[: buffer.pos, 0] + buffer.timeouts[: buffer.pos, 0]) > 0)
+    rows = []
+    for start, end in zip(np.r_[0, ends + 1], np.r_[ends, buffer.pos - 1], strict=True):
+        if start > end:  # the buffer ends with an episode's last step
+            continue
+        reached = np.flatnonzero(top[start : end + 1])
+        rows.append(
+            {
+                "start": int(start),
+                "hard_start": bool(bottom[start]),
+                "steps_to_top": int(reached[0]) if len(reached) else -1,
+                "bottom_steps": int(bottom[start : end + 1].sum()),
+            }
+        )
+    return rows
+
+
+def swing_up_summary(rows: list[dict[str, int | bool]], block: int) -> list[dict[str, int]]:
+    """
+    :param rows: :func:`swing_ups`'s episodes
+    :param block: env steps per line, by each episode's first step
+    :return: per block: its first step, episodes, hard starts, hard starts that reach the top, and
+        transitions near the bottom, all and in episodes that reach the top
+    """
+    lines = []
+    for first in range(0, rows[-1]["start"] + 1 if rows else 0, block):
+        inside = [r for r in rows if first <= r["start"] < first + block]
+        hard = [r for r in inside if r["hard_start"]]
+        lines.append(
+            {
+                "first_step": first,
+                "episodes": len(inside),
+                "hard_starts": len(hard),
+                "hard_starts_swung_up": sum(r["steps_to_top"] >= 0 for r in hard),
+                "bottom_steps": sum(r["bottom_steps"] for r in inside),
+                "bottom_steps_swung_up": sum(r["bottom_steps"] for r in inside if r["steps_to_top"] >= 0),
+            }
+        )
+    return lines
+
+
 def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float]:
     """
     :param values: a critic's values on the grid's points, (n, n) over (angle, angular velocity)
@@ -134,8 +200,7 @@ def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float
     """
     theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")  # (n, n) each
     true = grid.values[0]
-    bottom = (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
-    top = (np.abs(theta) < 0.3) & (np.abs(omega) < 1.0)
+    bottom, top = near_bottom(theta, omega), near_top(theta, omega)
     error = values - true
     return {
         "rank_correlation": rank_correlation(values.ravel(), true.ravel()),
@@ -184,15 +249,29 @@ def main() -> None:
     parser.add_argument("--fits", type=int, default=1, help="critics per length, each from other weights and batches")
     parser.add_argument("--updates", type=int, default=3000, help="gradient steps per critic")
     parser.add_argument("--grid", type=int, default=101, help="grid points per axis of the discounted optimum")
+    parser.add_argument("--data-block", type=int, default=1000, help="env steps per line of the data's swing-ups")
+    parser.add_argument("--data-only", action="store_true", help="report the data's swing-ups, refit nothing")
     parser.add_argument("--output", default=None, help="write the results as JSON here")
     args = parser.parse_args()
-    if min(args.vtrace_steps) < 1 or args.fits < 1 or args.updates < 1:
-        raise SystemExit("error: --vtrace-steps, --fits and --updates must be positive")
+    if min(args.vtrace_steps) < 1 or args.fits < 1 or args.updates < 1 or args.data_block < 1:
+        raise SystemExit("error: --vtrace-steps, --fits, --updates and --data-block must be positive")
     th.set_num_threads(1)
     model = load_checkpoint(args.model, args.replay_buffer)
     evaluation = model.num_timesteps // args.eval_freq
     if evaluation < 1 or evaluation * args.eval_freq != model.num_timesteps:
         raise SystemExit(f"error: the checkpoint's {model.num_timesteps} steps are not an evaluation step of --eval-freq")
+    episodes = swing_ups(model)
+    data = swing_up_summary(episodes, args.data_block)
+    for line in data:
+        print(
+            f"data, steps {line['first_step']:,}-{line['first_step'] + args.data_block:,}: {line['episodes']} episodes, "
+            f"{line['hard_starts']} starting near the bottom, {line['hard_starts_swung_up']} of them swung up; "
+            f"{line['bottom_steps']} steps near the bottom, {line['bottom_steps_swung_up']} in episodes that swung up"
+        )
+    if args.data_only:
+        if args.output:
+            write_results(args.output, {"args": vars(args), "steps": model.num_timesteps, "data": data})
+        return
     grid = optimum.ValueGrid(args.grid, gamma=model.gamma)
     critics = {"learned": model.policy.critic}
     for n in args.vtrace_steps:
@@ -212,7 +291,7 @@ def main() -> None:
             flush=True,
         )
     if args.output:
-        write_results(args.output, {"args": vars(args), "steps": model.num_timesteps, "results": results})
+        write_results(args.output, {"args": vars(args), "steps": model.num_timesteps, "data": data, "results": results})
 
 
 if __name__ == "__main__":

@@ -70,3 +70,53 @@ def test_the_critic_error_reads_the_bottom_and_the_top(refit):
     assert row["error_bottom"] == pytest.approx(-50.0) and row["error_top"] == pytest.approx(0.0)
     assert row["rank_correlation_bottom"] == pytest.approx(1.0)  # a shift keeps the order there
     assert refit.critic_error(grid.values[0], grid)["rank_correlation"] == pytest.approx(1.0)
+
+
+def test_the_data_reports_which_starts_at_the_bottom_swing_up(refit):
+    """Real Pendulum-v1 episodes from the bottom: zero torque stays there, the grid's controller swings up."""
+    import gymnasium as gym
+
+    optimum = benchmark_scripts.load("pendulum_optimum")
+    controller = optimum.GridController(optimum.ValueGrid(41, gamma=0.975))
+    model = pendulum_model()
+    env = gym.make("Pendulum-v1")
+    first_top = None
+    for policy, steps in (("still", 200), ("controller", 200), ("still", 50)):  # the last episode unfinished
+        env.reset(seed=0)
+        env.unwrapped.state = np.array([np.pi, 0.0])
+        obs = env.unwrapped._get_obs()
+        for t in range(steps):
+            action = controller.predict(obs[None])[0][0] if policy == "controller" else np.zeros(1, dtype=np.float32)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            theta = np.arctan2(next_obs[1], next_obs[0])
+            if policy == "controller" and first_top is None and abs(theta) < 0.3 and abs(next_obs[2]) < 1.0:
+                first_top = t + 1  # the index of the episode's first observation at the top
+            model.replay_buffer.add(
+                obs[None],
+                next_obs[None],
+                action[None],
+                np.array([reward]),
+                np.array([terminated or truncated]),
+                [{"TimeLimit.truncated": truncated and not terminated}],
+            )
+            obs = next_obs
+    assert first_top is not None and 20 < first_top < 150
+
+    rows = refit.swing_ups(model)
+    assert [(r["start"], r["hard_start"], r["steps_to_top"]) for r in rows] == [
+        (0, True, -1),
+        (200, True, first_top),
+        (400, True, -1),
+    ]
+    assert rows[0]["bottom_steps"] == 200 and rows[2]["bottom_steps"] == 50
+    assert 0 < rows[1]["bottom_steps"] < first_top
+    (line,) = refit.swing_up_summary(rows, block=1000)
+    assert line == {
+        "first_step": 0,
+        "episodes": 3,
+        "hard_starts": 3,
+        "hard_starts_swung_up": 1,
+        "bottom_steps": 250 + rows[1]["bottom_steps"],
+        "bottom_steps_swung_up": rows[1]["bottom_steps"],
+    }
+    assert [line["episodes"] for line in refit.swing_up_summary(rows, block=200)] == [1, 1, 1]
