@@ -24,6 +24,7 @@ import numpy as np
 import pendulum_optimum as optimum  # this folder's scripts: the grids, the evaluation episodes, the planner
 import torch as th
 from pendulum_components import SwappedPlanner
+from planner_score_fidelity import spearman
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.utils import polyak_update
 
@@ -111,19 +112,6 @@ def refit_critic(model: CriticPI2, vtrace_steps: int, updates: int, seed: int) -
     return critic
 
 
-def ranks(x: np.ndarray) -> np.ndarray:
-    """:return: the ranks of a sample, ties sharing their mean rank (the grid's values are symmetric), (N,)."""
-    rank = np.empty(len(x))
-    rank[np.argsort(x, kind="stable")] = np.arange(len(x))
-    _, tie, count = np.unique(x, return_inverse=True, return_counts=True)
-    return (np.bincount(tie, weights=rank) / count)[tie]
-
-
-def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
-    """:return: Spearman's rank correlation of two samples, (N,) each."""
-    return float(np.corrcoef(ranks(a), ranks(b))[0, 1])
-
-
 def near_bottom(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """:return: whether each state lies near the bottom, where the hard starts lie: ``|theta| > pi - 0.6``, ``|omega| < 2``."""
     return (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
@@ -203,8 +191,8 @@ def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float
     bottom, top = near_bottom(theta, omega), near_top(theta, omega)
     error = values - true
     return {
-        "rank_correlation": rank_correlation(values.ravel(), true.ravel()),
-        "rank_correlation_bottom": rank_correlation(values[bottom], true[bottom]),
+        "rank_correlation": spearman(values.ravel(), true.ravel()),
+        "rank_correlation_bottom": spearman(values[bottom], true[bottom]),
         "error_bottom": float(error[bottom].mean()),
         "error_top": float(error[top].mean()),
     }

@@ -38,12 +38,19 @@ from sb3_criticpi2.planner import imagine_returns
 from sb3_criticpi2.provenance import write_results
 
 
+def ranks(x: np.ndarray) -> np.ndarray:
+    """:return: the ranks of a sample, ties sharing their mean rank, (N,)."""
+    rank = np.empty(len(x))
+    rank[np.argsort(x, kind="stable")] = np.arange(len(x))
+    _, tie, count = np.unique(x, return_inverse=True, return_counts=True)
+    return (np.bincount(tie, weights=rank) / count)[tie]
+
+
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """:return: Spearman's rank correlation of two samples (NaN where either is constant)."""
-    rx, ry = np.argsort(np.argsort(x)), np.argsort(np.argsort(y))
-    if rx.std() == 0 or ry.std() == 0 or np.ptp(x) == 0 or np.ptp(y) == 0:
+    """:return: Spearman's rank correlation of two samples, (N,) each (NaN where either is constant)."""
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
         return float("nan")
-    return float(np.corrcoef(rx, ry)[0, 1])
+    return float(np.corrcoef(ranks(x), ranks(y))[0, 1])
 
 
 def lambda_scores(obs: th.Tensor, first: th.Tensor, policy, horizon: int, gamma: float, lam: float) -> np.ndarray:

@@ -56,8 +56,11 @@ def test_the_refit_critic_reaches_the_n_step_fixed_point(refit):
         assert float(critic.bounded(th.as_tensor(obs))) == pytest.approx(-2.0, abs=0.1)
 
 
-def test_tied_values_share_their_rank(refit):
-    assert refit.ranks(np.array([3.0, 1.0, 3.0, 2.0])) == pytest.approx([2.5, 0.0, 2.5, 1.0])
+def test_tied_values_share_their_rank():
+    fidelity = benchmark_scripts.load("planner_score_fidelity")
+    assert fidelity.ranks(np.array([3.0, 1.0, 3.0, 2.0])) == pytest.approx([2.5, 0.0, 2.5, 1.0])
+    # Ties ranked apart by their order would give 0.5 here.
+    assert fidelity.spearman(np.array([1.0, 1.0, 2.0]), np.array([2.0, 1.0, 3.0])) == pytest.approx(np.sqrt(3) / 2)
 
 
 def test_the_critic_error_reads_the_bottom_and_the_top(refit):
