@@ -7,7 +7,8 @@ The parts: the dynamics model (swapped for Pendulum-v1's transition), the reward
 Pendulum never terminates) and the critic (the discounted problem's value on a grid, with the
 model's own discount). The actor, the planner's settings and its seeded noise stay. The regret a swap
 removes is what that part costs, on *hard* starts (whose best return is below ``--hard``: a swing-up
-from near the bottom) and on the others.
+from near the bottom) and on the others. The learned critic is also read against that value: rank
+correlation and mean error over the grid, near the bottom and near the top.
 
 Example::
 
@@ -21,10 +22,12 @@ from collections.abc import Callable
 import numpy as np
 import pendulum_optimum as optimum  # this folder's script: the grids and the evaluation episodes
 import torch as th
+from planner_score_fidelity import spearman  # this folder's script: rank correlations
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_criticpi2 import CriticPI2
 from sb3_criticpi2.planner import plan
+from sb3_criticpi2.policies import ValueCritic
 from sb3_criticpi2.provenance import write_results
 
 PARTS = ("dynamics", "reward", "critic")
@@ -56,6 +59,44 @@ def grid_value(grid: optimum.ValueGrid) -> Callable[[th.Tensor], th.Tensor]:
         return th.as_tensor(grid.interpolate(0, theta, obs[:, 2].double().numpy()), dtype=obs.dtype)
 
     return value
+
+
+def near_bottom(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """:return: whether each state lies near the bottom, where the hard starts lie: ``|theta| > pi - 0.6``, ``|omega| < 2``."""
+    return (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
+
+
+def near_top(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """:return: whether each state lies near the top, swung up: ``|theta| < 0.3``, ``|omega| < 1``."""
+    return (np.abs(theta) < 0.3) & (np.abs(omega) < 1.0)
+
+
+def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float]:
+    """
+    :param values: a critic's values on the grid's points, (n, n) over (angle, angular velocity)
+    :param grid: the discounted optimum's values, with the critic's discount
+    :return: the rank correlation with the truth over the grid and near the bottom (``|theta| > pi - 0.6``,
+        ``|omega| < 2``, where the hard starts lie), and the mean error there and near the top
+        (``|theta| < 0.3``, ``|omega| < 1``)
+    """
+    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")  # (n, n) each
+    true = grid.values[0]
+    bottom, top = near_bottom(theta, omega), near_top(theta, omega)
+    error = values - true
+    return {
+        "rank_correlation": spearman(values.ravel(), true.ravel()),
+        "rank_correlation_bottom": spearman(values[bottom], true[bottom]),
+        "error_bottom": float(error[bottom].mean()),
+        "error_top": float(error[top].mean()),
+    }
+
+
+def grid_values(critic: ValueCritic, grid: optimum.ValueGrid) -> np.ndarray:
+    """:return: the critic's bounded values on the grid's points, (n, n)."""
+    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")
+    obs = th.as_tensor(np.stack([np.cos(theta), np.sin(theta), omega], axis=-1).reshape(-1, 3), dtype=th.float32)
+    with th.no_grad():
+        return critic.bounded(obs).numpy().reshape(theta.shape)
 
 
 class SwappedPlanner:
@@ -124,6 +165,13 @@ def main() -> None:
     shape = (last, args.eval_episodes, args.n_eval_envs)
     best = optimum.evaluation_returns(optimum.ValueGrid(args.grid), args.seed, *shape)[first - 1 :]  # (E, episodes)
     critic_grid = optimum.ValueGrid(args.grid, gamma=model.policy.gamma)
+    critic = critic_error(grid_values(model.policy.critic, critic_grid), critic_grid)
+    print(
+        f"critic against the truth: rank correlation {critic['rank_correlation']:.2f}, near the bottom "
+        f"{critic['rank_correlation_bottom']:.2f}; mean error near the bottom {critic['error_bottom']:.1f}, "
+        f"near the top {critic['error_top']:.1f}",
+        flush=True,
+    )
     results = {}
     for swap in [(), *[(part,) for part in PARTS], PARTS]:
         env = optimum.evaluation_envs(args.seed, args.n_eval_envs)
@@ -150,7 +198,7 @@ def main() -> None:
             flush=True,
         )
     if args.output:
-        write_results(args.output, {"args": vars(args), "best": best.tolist(), "results": results})
+        write_results(args.output, {"args": vars(args), "best": best.tolist(), "critic": critic, "results": results})
 
 
 if __name__ == "__main__":

@@ -23,8 +23,7 @@ import argparse
 import numpy as np
 import pendulum_optimum as optimum  # this folder's scripts: the grids, the evaluation episodes, the planner
 import torch as th
-from pendulum_components import SwappedPlanner
-from planner_score_fidelity import spearman
+from pendulum_components import SwappedPlanner, critic_error, grid_values, near_bottom, near_top
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.utils import polyak_update
 
@@ -112,16 +111,6 @@ def refit_critic(model: CriticPI2, vtrace_steps: int, updates: int, seed: int) -
     return critic
 
 
-def near_bottom(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """:return: whether each state lies near the bottom, where the hard starts lie: ``|theta| > pi - 0.6``, ``|omega| < 2``."""
-    return (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
-
-
-def near_top(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """:return: whether each state lies near the top, swung up: ``|theta| < 0.3``, ``|omega| < 1``."""
-    return (np.abs(theta) < 0.3) & (np.abs(omega) < 1.0)
-
-
 def swing_ups(model: CriticPI2) -> list[dict[str, int | bool]]:
     """
     The data the critic learns the bottom from: each episode of the checkpoint's replay data, whether it
@@ -176,34 +165,6 @@ def swing_up_summary(rows: list[dict[str, int | bool]], block: int) -> list[dict
             }
         )
     return lines
-
-
-def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float]:
-    """
-    :param values: a critic's values on the grid's points, (n, n) over (angle, angular velocity)
-    :param grid: the discounted optimum's values, with the critic's discount
-    :return: the rank correlation with the truth over the grid and near the bottom (``|theta| > pi - 0.6``,
-        ``|omega| < 2``, where the hard starts lie), and the mean error there and near the top
-        (``|theta| < 0.3``, ``|omega| < 1``)
-    """
-    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")  # (n, n) each
-    true = grid.values[0]
-    bottom, top = near_bottom(theta, omega), near_top(theta, omega)
-    error = values - true
-    return {
-        "rank_correlation": spearman(values.ravel(), true.ravel()),
-        "rank_correlation_bottom": spearman(values[bottom], true[bottom]),
-        "error_bottom": float(error[bottom].mean()),
-        "error_top": float(error[top].mean()),
-    }
-
-
-def grid_values(critic: ValueCritic, grid: optimum.ValueGrid) -> np.ndarray:
-    """:return: the critic's bounded values on the grid's points, (n, n)."""
-    theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")
-    obs = th.as_tensor(np.stack([np.cos(theta), np.sin(theta), omega], axis=-1).reshape(-1, 3), dtype=th.float32)
-    with th.no_grad():
-        return critic.bounded(obs).numpy().reshape(theta.shape)
 
 
 class Still:

@@ -63,16 +63,17 @@ def test_tied_values_share_their_rank():
     assert fidelity.spearman(np.array([1.0, 1.0, 2.0]), np.array([2.0, 1.0, 3.0])) == pytest.approx(np.sqrt(3) / 2)
 
 
-def test_the_critic_error_reads_the_bottom_and_the_top(refit):
+def test_the_critic_error_reads_the_bottom_and_the_top():
     optimum = benchmark_scripts.load("pendulum_optimum")
     grid = optimum.ValueGrid(41, gamma=0.9)
     theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")
     bottom = (np.abs(theta) > np.pi - 0.6) & (np.abs(omega) < 2.0)
     low_at_the_bottom = grid.values[0] - 50.0 * bottom
-    row = refit.critic_error(low_at_the_bottom, grid)
+    components = benchmark_scripts.load("pendulum_components")
+    row = components.critic_error(low_at_the_bottom, grid)
     assert row["error_bottom"] == pytest.approx(-50.0) and row["error_top"] == pytest.approx(0.0)
     assert row["rank_correlation_bottom"] == pytest.approx(1.0)  # a shift keeps the order there
-    assert refit.critic_error(grid.values[0], grid)["rank_correlation"] == pytest.approx(1.0)
+    assert components.critic_error(grid.values[0], grid)["rank_correlation"] == pytest.approx(1.0)
 
 
 def test_the_data_reports_which_starts_at_the_bottom_swing_up(refit):
