@@ -91,8 +91,9 @@ InvertedDoublePendulum-v5:
   # 30 %, 10-step targets), on the same code: 4 of 10 within 5,000 (median 6,000, one seed at
   # 12,000), 58 of 210 below 9,000, seed 0 at 7,513 at 20k (docs/experiments.md). Seeds 10-19: none
   # within 5,000 (7,803 the best), so 6 of 20; 9 of 10 by 7,000 (the class defaults: none), 9,270-9,359
-  # at 20k. Adding two updates of 128 per env step (batch_size: 128, gradient_steps: 500): 12 of seeds
-  # 0-19 within 5,000, but seed 3 ends at 4,811 and it trains at 0.88x SAC's throughput against 1.01x.
+  # at 20k. Adding two updates of 128 per env step (batch_size: 128, gradient_steps: 500): 15 of seeds
+  # 0-24 within 5,000 (the entry: 9), but seed 3 ends at 4,811 and it trains at 0.88x SAC's throughput
+  # against 1.01x.
   value_expansion: 5
 
 Reacher-v5:
