@@ -7,7 +7,9 @@ with it in the planner (the checkpoint's dynamics model, reward head, actor and 
 Critics refit with other initial weights and batches agree with each other where the truth differs
 from them: then the targets decide the values, not the fit. The run needs consistent checkpoints
 and its replay buffer (``--save-freq``, ``--save-replay-buffer``; docs/harness.md); the refit reads
-the checkpoint's first ``num_timesteps`` steps of that buffer, the data it was trained on.
+the checkpoint's first ``num_timesteps`` steps of that buffer, the data it was trained on. Before
+the refits it reports what that data holds near the bottom: per ``--data-block`` steps, the episodes
+that start there, those that swing up, and the steps spent there (``--data-only``: that report alone).
 
 Example (seed 15 of the class defaults misses the evaluation at 4,500 steps; the benchmark passes the
 last two flags to the zoo)::
