@@ -75,9 +75,8 @@ def critic_error(values: np.ndarray, grid: optimum.ValueGrid) -> dict[str, float
     """
     :param values: a critic's values on the grid's points, (n, n) over (angle, angular velocity)
     :param grid: the discounted optimum's values, with the critic's discount
-    :return: the rank correlation with the truth over the grid and near the bottom (``|theta| > pi - 0.6``,
-        ``|omega| < 2``, where the hard starts lie), and the mean error there and near the top
-        (``|theta| < 0.3``, ``|omega| < 1``)
+    :return: the rank correlation with the truth over the grid and near the bottom (:func:`near_bottom`),
+        and the mean error there and near the top (:func:`near_top`)
     """
     theta, omega = np.meshgrid(grid.thetas, grid.omegas, indexing="ij")  # (n, n) each
     true = grid.values[0]
