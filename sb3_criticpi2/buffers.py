@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 
 class SequenceSamples(NamedTuple):
-    """A batch of replay sequences of length ``n``; every field is (batch, n, ...)."""
+    """A batch of replay sequences of length ``n``; every field but ``ages`` is (batch, n, ...)."""
 
     observations: th.Tensor  # (batch, n, obs_dim)
     actions: th.Tensor  # executed, normalised to [-1, 1]: (batch, n, act_dim)
@@ -20,6 +20,7 @@ class SequenceSamples(NamedTuple):
     rewards: th.Tensor  # (batch, n)
     terminations: th.Tensor  # 1 where next_obs is terminal, 0 at truncations: (batch, n)
     mask: th.Tensor  # 1 for steps inside the sequence: (batch, n)
+    ages: th.Tensor  # steps of the same env stored after each sequence's first step: (batch,)
 
 
 class CriticPI2ReplayBuffer(ReplayBuffer):
@@ -171,4 +172,5 @@ class CriticPI2ReplayBuffer(ReplayBuffer):
             rewards=self.to_torch(self._normalize_reward(self.rewards[inds, envs], env).astype(np.float32)),
             terminations=self.to_torch(terminations.astype(np.float32)),
             mask=self.to_torch(mask.astype(np.float32)),
+            ages=self.to_torch(newer.astype(np.float32)),
         )

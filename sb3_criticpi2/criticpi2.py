@@ -134,6 +134,12 @@ class CriticPI2(OffPolicyAlgorithm):
         ``tau``-expectile of its targets (:mod:`sb3_criticpi2.expectile`; IQL's value loss). 0.5
         (default): the mean squared error of eq. 15. Above 0.5 the critic leans from the exploring
         behaviour's value towards that of its better draws
+    :param critic_old_weight: weight, in (0, 1], of the critic's loss on the batch rows whose first step
+        lies more than ``critic_old_age`` steps (per env) behind the newest stored one; the newer rows
+        weigh 1 and the loss is the weighted mean (:func:`sb3_criticpi2.expectile.expectile_loss`). Old
+        rows keep the states the critic has to value in view while the early, failing behaviour's
+        targets count less. 1 (default): every row weighs the same, as in eq. 15
+    :param critic_old_age: the age, in env steps per env, past which a row weighs ``critic_old_weight``
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -205,6 +211,8 @@ class CriticPI2(OffPolicyAlgorithm):
         exploration_noise: float | Schedule | str = "auto",
         exploration_noise_beta: float = 0.0,
         critic_expectile: float = 0.5,
+        critic_old_weight: float = 1.0,
+        critic_old_age: int = 2500,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,
@@ -244,6 +252,15 @@ class CriticPI2(OffPolicyAlgorithm):
             raise ValueError(
                 f"critic_expectile must be a number in (0, 1) (0.5: the mean squared error), got {critic_expectile!r}"
             )
+        if (
+            isinstance(critic_old_weight, bool)
+            or not isinstance(critic_old_weight, numbers.Real)
+            or not 0 < critic_old_weight <= 1
+        ):
+            raise ValueError(
+                f"critic_old_weight must be a number in (0, 1] (1: old steps weigh as much as new), got {critic_old_weight!r}"
+            )
+        check_count("critic_old_age", critic_old_age, meaning="env steps per env past which a step is old")
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
@@ -301,6 +318,8 @@ class CriticPI2(OffPolicyAlgorithm):
         self.exploration_noise = exploration_noise
         self.exploration_noise_beta = exploration_noise_beta
         self.critic_expectile = float(critic_expectile)
+        self.critic_old_weight = float(critic_old_weight)
+        self.critic_old_age = critic_old_age
         self.vtrace_steps = vtrace_steps
         self.recent_window = recent_window
         self.recent_fraction = recent_fraction
@@ -796,7 +815,11 @@ class CriticPI2(OffPolicyAlgorithm):
                             self.c_bar,
                         )
                 predicted = policy.critic(obs0)
-                critic_loss = expectile_loss(predicted, targets, self.critic_expectile)
+                row_weights = None  # (B,) or None: every row weighs 1
+                if self.critic_old_weight < 1.0:
+                    old = seq.ages > self.critic_old_age  # (B,)
+                    row_weights = th.where(old, self.critic_old_weight, 1.0).to(predicted.dtype)
+                critic_loss = expectile_loss(predicted, targets, self.critic_expectile, row_weights)
                 losses.append(critic_loss)
                 logs["critic_loss"].append(critic_loss.item())
                 logs["value"].append(predicted.mean().item())

@@ -16,15 +16,19 @@ import torch as th
 from torch.nn import functional as F
 
 
-def expectile_loss(predicted: th.Tensor, targets: th.Tensor, expectile: float) -> th.Tensor:
+def expectile_loss(predicted: th.Tensor, targets: th.Tensor, expectile: float, weights: th.Tensor | None = None) -> th.Tensor:
     """
     :param predicted: the critic's values ``V(x_s)``, shape (batch,)
     :param targets: their targets ``v_s``, shape (batch,), without a gradient
     :param expectile: ``tau`` in (0, 1); 0.5 is the mean squared error
+    :param weights: optional weight of each row, shape (batch,), all >= 0 and not all 0: the loss is
+        then the weighted mean over rows, ``sum(w L_s) / sum(w)``. None: every row weighs 1
     :return: the loss, a scalar
     """
-    if expectile == 0.5:
+    if expectile == 0.5 and weights is None:
         return F.mse_loss(predicted, targets)  # the same loss, and the same rounding as before the option
     diff = targets - predicted  # (batch,)
-    weight = th.where(diff < 0, 1.0 - expectile, expectile)  # (batch,)
-    return 2.0 * (weight * diff.square()).mean()
+    asymmetry = th.where(diff < 0, 1.0 - expectile, expectile)  # (batch,)
+    if weights is None:
+        return 2.0 * (asymmetry * diff.square()).mean()  # the rounding of the option's first version
+    return 2.0 * (weights * asymmetry * diff.square()).sum() / weights.sum()

@@ -88,6 +88,15 @@ def test_a_share_of_the_sequences_starts_at_the_newest_steps(size, steps, n_envs
     assert (buf.sample_sequences(100, 3, recent=10_000, recent_fraction=1.0).observations == plain).all()
 
 
+@pytest.mark.parametrize("size,steps,n_envs", [(100, 50, 1), (16, 30, 1), (16, 30, 2)])
+def test_a_sequence_s_age_counts_the_steps_stored_after_its_start(size, steps, n_envs):
+    # obs[0] is the step's time t, so the age is the newest step's t minus the start's, across the wrap.
+    buf = filled(size, n_envs, steps)
+    seq = sequences(buf, n=3)[3]
+    assert (seq.ages.numpy() == (steps - 1) - seq.observations.numpy()[:, 0, 0]).all()
+    assert set(seq.ages.numpy().astype(int)) == set(range(min(size, steps)))
+
+
 def test_sequences_with_two_envs_stay_in_their_env():
     buf = filled(50, 2, 40, dones={(5, 1)}, timeouts={(8, 0)})
     obs, mask, _, _ = sequences(buf)
