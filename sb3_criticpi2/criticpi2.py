@@ -19,7 +19,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import FloatSchedule, get_device, obs_as_tensor, polyak_update
 from torch.nn import functional as F
 
 from sb3_criticpi2.buffers import CriticPI2ReplayBuffer
@@ -28,6 +28,7 @@ from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_l
 from sb3_criticpi2.expectile import expectile_loss
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig, imagine_returns
+from sb3_criticpi2.planning_networks import bf16_matmul, check_bf16_supported
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
 from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
@@ -140,6 +141,13 @@ class CriticPI2(OffPolicyAlgorithm):
         rows keep the states the critic has to value in view while the early, failing behaviour's
         targets count less. 1 (default): every row weighs the same, as in eq. 15
     :param critic_old_age: the age, in env steps per env, past which a row weighs ``critic_old_weight``
+    :param bf16_training: let oneDNN take every matrix product of an update (the losses' forward and
+        backward passes) with bfloat16 inputs allowed (torch's ``mkldnn.matmul.fp32_precision = "bf16"``),
+        accumulating in float32; the weights, the Adam state and the planner stay float32. Where oneDNN
+        has bfloat16 kernels for it (CPUs with AMX) the inputs are rounded; elsewhere it computes in
+        float32 (gradients within 1e-5 of the default's on an AMD EPYC), and its kernels ran an update
+        25-30 % faster than MKL's there (docs/benchmarks.md). CPU only, torch >= 2.9. False (default):
+        MKL's float32 products
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -213,6 +221,7 @@ class CriticPI2(OffPolicyAlgorithm):
         critic_expectile: float = 0.5,
         critic_old_weight: float = 1.0,
         critic_old_age: int = 2500,
+        bf16_training: bool = False,
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,
@@ -261,6 +270,14 @@ class CriticPI2(OffPolicyAlgorithm):
                 f"critic_old_weight must be a number in (0, 1] (1: old steps weigh as much as new), got {critic_old_weight!r}"
             )
         check_count("critic_old_age", critic_old_age, meaning="env steps per env past which a step is old")
+        if not isinstance(bf16_training, bool):
+            raise ValueError(f"bf16_training must be True or False, got {bf16_training!r}")
+        if bf16_training:
+            check_bf16_supported("bf16_training=True")
+            if get_device(device).type != "cpu":
+                raise ValueError(
+                    f"bf16_training=True is a setting of oneDNN, a CPU library; the device is {get_device(device)}"
+                )
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
@@ -320,6 +337,7 @@ class CriticPI2(OffPolicyAlgorithm):
         self.critic_expectile = float(critic_expectile)
         self.critic_old_weight = float(critic_old_weight)
         self.critic_old_age = critic_old_age
+        self.bf16_training = bf16_training
         self.vtrace_steps = vtrace_steps
         self.recent_window = recent_window
         self.recent_fraction = recent_fraction
@@ -733,111 +751,114 @@ class CriticPI2(OffPolicyAlgorithm):
         recent_fraction = self._scheduled("recent_fraction", self.recent_fraction_schedule, high=1.0)
         if window is not None:
             self.logger.record("train/recent_fraction", recent_fraction)
-        for step in range(gradient_steps):
-            update = self._n_updates + step  # counted across rounds, for the delays
-            # Imagined targets read the first step only; the draw is the same for any length.
-            length = 1 if self.value_expansion > 0 else self.vtrace_steps
-            seq = self.replay_buffer.sample_sequences(batch_size, length, self._vec_normalize_env, window, recent_fraction)
-            obs = seq.observations.float()  # (B, n, obs_dim)
-            next_obs = seq.next_observations.float()  # (B, n, obs_dim)
-            obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)
-            batch, n = seq.mask.shape
+        # bf16_training: every matrix product of the update, forward and backward, through oneDNN with
+        # bfloat16 inputs allowed.
+        with bf16_matmul(self.bf16_training):
+            for step in range(gradient_steps):
+                update = self._n_updates + step  # counted across rounds, for the delays
+                # Imagined targets read the first step only; the draw is the same for any length.
+                length = 1 if self.value_expansion > 0 else self.vtrace_steps
+                seq = self.replay_buffer.sample_sequences(batch_size, length, self._vec_normalize_env, window, recent_fraction)
+                obs = seq.observations.float()  # (B, n, obs_dim)
+                next_obs = seq.next_observations.float()  # (B, n, obs_dim)
+                obs0, act0, next0 = obs[:, 0], seq.actions[:, 0], next_obs[:, 0]  # (B, ...)
+                batch, n = seq.mask.shape
 
-            # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed. On
-            # every d-th update (``model_delay``).
-            losses: list[th.Tensor] = []
-            if update % self.model_delay == 0:
-                dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
-                losses.append(dynamics_loss)
-                logs["dynamics_loss"].append(dynamics_loss.item())
-                if policy.reward_model is not None:
-                    reward_loss, termination_loss = policy.reward_model.loss(
-                        obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
-                    )
-                    losses.append(reward_loss)
-                    logs["reward_loss"].append(reward_loss.item())
-                    if termination_loss is not None:
-                        losses.append(termination_loss)
-                        logs["termination_loss"].append(termination_loss.item())
-
-            # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
-            actor_action, first_step = None, None
-            if self.train_actor:
-                actor_action = policy.actor(obs0)  # (B, A)
-                actor_loss = F.mse_loss(actor_action, seq.expert_actions[:, 0])
-                delay = self.value_gradient_delay
-                if self.actor_value_gradient > 0 and update % delay == 0:
-                    # Also climb Q(s, pi(s)) = r + gamma (1 - done) V(s') through the model (the networks
-                    # other than the actor held fixed), scaled as TD3+BC does: alpha / mean |Q|.
-                    # On every k-th row (k = ceil(B / value_gradient_batch_size)), so that a recent window's
-                    # share of the batch is kept; on every d-th update at d times the weight.
-                    rows = self._value_gradient_rows(batch)
-                    q, model_step = self._model_q(obs0[rows], actor_action[rows])  # (B / k,)
-                    if rows.step == 1:
-                        first_step = model_step  # every row: the imagined targets' first step too
-                    weight = delay * self.actor_value_gradient
-                    actor_loss = actor_loss - weight * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
-                    logs.setdefault("actor_q", []).append(q.mean().item())
-                losses.append(actor_loss)
-                logs["actor_loss"].append(actor_loss.item())
-
-            # Critic: V-trace targets (eq. 15) over the sequence; target policy per ``vtrace_target``.
-            # Planners that do not bootstrap (Monte Carlo scoring) have no use for it.
-            if self.use_critic:
-                with th.no_grad():
-                    if self.value_expansion > 0:
-                        # The actor's action on the batch, and with the value gradient on every row its
-                        # model step, are the rollout's first step: computed once.
-                        first_action = None if actor_action is None else actor_action.detach()
-                        targets = self.imagined_targets(obs0, first_action, first_step)  # (B,)
-                    elif self.vtrace_target == "behaviour" and self.rho_bar >= 1.0 and self.c_bar >= 1.0:
-                        # All ratios are 1: V-trace is the n-step return, so the target critic only
-                        # evaluates each sequence's bootstrap state (B states instead of B * (n + 1)).
-                        bootstrap = policy.critic_target.bounded(bootstrap_observations(next_obs, seq.mask))  # (B,)
-                        targets = nstep_targets(bootstrap, seq.rewards, seq.terminations, seq.mask, self.gamma)
-                    else:
-                        values, next_values = sequence_values(policy.critic_target.bounded, obs, next_obs, seq.mask)
-                        if self.vtrace_target == "actor":
-                            flat_obs = obs.reshape(batch * n, -1)
-                            log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
-                            log_rhos = log_pi - seq.behaviour_log_probs
-                        else:
-                            log_rhos = th.zeros_like(seq.rewards)
-                        targets = vtrace_targets(
-                            values,
-                            next_values,
-                            seq.rewards,
-                            seq.terminations,
-                            log_rhos,
-                            seq.mask,
-                            self.gamma,
-                            self.rho_bar,
-                            self.c_bar,
+                # Model: MSE on normalised deltas (eq. 12); learned reward and termination when needed. On
+                # every d-th update (``model_delay``).
+                losses: list[th.Tensor] = []
+                if update % self.model_delay == 0:
+                    dynamics_loss = policy.dynamics.loss(obs0, act0, next0)
+                    losses.append(dynamics_loss)
+                    logs["dynamics_loss"].append(dynamics_loss.item())
+                    if policy.reward_model is not None:
+                        reward_loss, termination_loss = policy.reward_model.loss(
+                            obs0, act0, next0, seq.rewards[:, 0], seq.terminations[:, 0]
                         )
-                predicted = policy.critic(obs0)
-                row_weights = None  # (B,) or None: every row weighs 1
-                if self.critic_old_weight < 1.0:
-                    old = seq.ages > self.critic_old_age  # (B,)
-                    row_weights = th.where(old, self.critic_old_weight, 1.0).to(predicted.dtype)
-                critic_loss = expectile_loss(predicted, targets, self.critic_expectile, row_weights)
-                losses.append(critic_loss)
-                logs["critic_loss"].append(critic_loss.item())
-                logs["value"].append(predicted.mean().item())
+                        losses.append(reward_loss)
+                        logs["reward_loss"].append(reward_loss.item())
+                        if termination_loss is not None:
+                            losses.append(termination_loss)
+                            logs["termination_loss"].append(termination_loss.item())
 
-            if not losses:  # a delayed model with neither actor nor critic to train
-                continue
-            loss = sum(losses[1:], losses[0])  # (), the left-to-right sum
-            if not th.isfinite(loss):
-                raise RuntimeError(
-                    f"CriticPI2: a training loss became non-finite at {self.num_timesteps} env steps "
-                    f"({ {k: v[-1] for k, v in logs.items() if v} }). Check the env's observations and rewards "
-                    "for NaN/inf, or lower the learning rate."
-                )
-            policy.optimizer.zero_grad()
-            loss.backward()
-            policy.optimizer.step()
-            if self.use_critic:
-                polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
+                # Actor: imitation of the expert actions (Gaussian NLL with fixed sigma = scaled MSE).
+                actor_action, first_step = None, None
+                if self.train_actor:
+                    actor_action = policy.actor(obs0)  # (B, A)
+                    actor_loss = F.mse_loss(actor_action, seq.expert_actions[:, 0])
+                    delay = self.value_gradient_delay
+                    if self.actor_value_gradient > 0 and update % delay == 0:
+                        # Also climb Q(s, pi(s)) = r + gamma (1 - done) V(s') through the model (the networks
+                        # other than the actor held fixed), scaled as TD3+BC does: alpha / mean |Q|.
+                        # On every k-th row (k = ceil(B / value_gradient_batch_size)), so that a recent window's
+                        # share of the batch is kept; on every d-th update at d times the weight.
+                        rows = self._value_gradient_rows(batch)
+                        q, model_step = self._model_q(obs0[rows], actor_action[rows])  # (B / k,)
+                        if rows.step == 1:
+                            first_step = model_step  # every row: the imagined targets' first step too
+                        weight = delay * self.actor_value_gradient
+                        actor_loss = actor_loss - weight * q.mean() / q.abs().mean().detach().clamp_min(1e-6)
+                        logs.setdefault("actor_q", []).append(q.mean().item())
+                    losses.append(actor_loss)
+                    logs["actor_loss"].append(actor_loss.item())
+
+                # Critic: V-trace targets (eq. 15) over the sequence; target policy per ``vtrace_target``.
+                # Planners that do not bootstrap (Monte Carlo scoring) have no use for it.
+                if self.use_critic:
+                    with th.no_grad():
+                        if self.value_expansion > 0:
+                            # The actor's action on the batch, and with the value gradient on every row its
+                            # model step, are the rollout's first step: computed once.
+                            first_action = None if actor_action is None else actor_action.detach()
+                            targets = self.imagined_targets(obs0, first_action, first_step)  # (B,)
+                        elif self.vtrace_target == "behaviour" and self.rho_bar >= 1.0 and self.c_bar >= 1.0:
+                            # All ratios are 1: V-trace is the n-step return, so the target critic only
+                            # evaluates each sequence's bootstrap state (B states instead of B * (n + 1)).
+                            bootstrap = policy.critic_target.bounded(bootstrap_observations(next_obs, seq.mask))  # (B,)
+                            targets = nstep_targets(bootstrap, seq.rewards, seq.terminations, seq.mask, self.gamma)
+                        else:
+                            values, next_values = sequence_values(policy.critic_target.bounded, obs, next_obs, seq.mask)
+                            if self.vtrace_target == "actor":
+                                flat_obs = obs.reshape(batch * n, -1)
+                                log_pi = policy.actor.log_prob(flat_obs, seq.actions.reshape(batch * n, -1)).view(batch, n)
+                                log_rhos = log_pi - seq.behaviour_log_probs
+                            else:
+                                log_rhos = th.zeros_like(seq.rewards)
+                            targets = vtrace_targets(
+                                values,
+                                next_values,
+                                seq.rewards,
+                                seq.terminations,
+                                log_rhos,
+                                seq.mask,
+                                self.gamma,
+                                self.rho_bar,
+                                self.c_bar,
+                            )
+                    predicted = policy.critic(obs0)
+                    row_weights = None  # (B,) or None: every row weighs 1
+                    if self.critic_old_weight < 1.0:
+                        old = seq.ages > self.critic_old_age  # (B,)
+                        row_weights = th.where(old, self.critic_old_weight, 1.0).to(predicted.dtype)
+                    critic_loss = expectile_loss(predicted, targets, self.critic_expectile, row_weights)
+                    losses.append(critic_loss)
+                    logs["critic_loss"].append(critic_loss.item())
+                    logs["value"].append(predicted.mean().item())
+
+                if not losses:  # a delayed model with neither actor nor critic to train
+                    continue
+                loss = sum(losses[1:], losses[0])  # (), the left-to-right sum
+                if not th.isfinite(loss):
+                    raise RuntimeError(
+                        f"CriticPI2: a training loss became non-finite at {self.num_timesteps} env steps "
+                        f"({ {k: v[-1] for k, v in logs.items() if v} }). Check the env's observations and rewards "
+                        "for NaN/inf, or lower the learning rate."
+                    )
+                policy.optimizer.zero_grad()
+                loss.backward()
+                policy.optimizer.step()
+                if self.use_critic:
+                    polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), self.tau)
 
         self._n_updates += gradient_steps
         self._held_out_start = self.replay_buffer.pos  # what is stored from here on is held out of this round

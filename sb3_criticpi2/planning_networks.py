@@ -54,6 +54,29 @@ def check_bf16_supported(what: str = "bfloat16 planning") -> None:
         raise ValueError(f"{what} needs torch >= 2.9 (torch.backends.mkldnn.matmul), this is {th.__version__}")
 
 
+@contextlib.contextmanager
+def bf16_matmul(enabled: bool = True) -> Iterator[None]:
+    """
+    Round the inputs of every float32 CPU matrix product inside the block to bfloat16 (oneDNN,
+    ``torch.backends.mkldnn.matmul.fp32_precision``), accumulating and returning float32, and give the
+    caller's setting back after it. Autograd's backward products inside the block are rounded too.
+
+    :param enabled: False: a block that changes nothing
+    :raise ValueError: where torch cannot round float32 GEMM inputs to bfloat16
+    """
+    if not enabled:
+        yield
+        return
+    check_bf16_supported("bfloat16 matrix products")
+    matmul = th.backends.mkldnn.matmul
+    previous = matmul.fp32_precision
+    matmul.fp32_precision = "bf16"
+    try:
+        yield
+    finally:
+        matmul.fp32_precision = previous
+
+
 def amx_available() -> bool:
     """:return: whether this CPU has AMX tiles (where bfloat16 GEMMs pay) and torch can use them for float32."""
     probe = getattr(th.cpu, "_is_amx_tile_supported", None)

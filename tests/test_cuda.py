@@ -66,3 +66,8 @@ def test_cuda_plans_match_cpu_plans(algo, n_envs):
 def test_bf16_planning_is_refused_on_cuda():
     with pytest.raises(ValueError, match="bf16_planning=True"):
         CriticPI2("MlpPolicy", "InvertedPendulum-v5", device="cuda", policy_kwargs=dict(bf16_planning=True))
+
+
+def test_bf16_training_is_refused_on_cuda():
+    with pytest.raises(ValueError, match="bf16_training=True is a setting of oneDNN"):
+        CriticPI2("MlpPolicy", "InvertedPendulum-v5", device="cuda", bf16_training=True)
