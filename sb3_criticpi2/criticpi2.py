@@ -145,9 +145,9 @@ class CriticPI2(OffPolicyAlgorithm):
         backward passes) with bfloat16 inputs allowed (torch's ``mkldnn.matmul.fp32_precision = "bf16"``),
         accumulating in float32; the weights, the Adam state and the planner stay float32. Where oneDNN
         has bfloat16 kernels for it (CPUs with AMX) the inputs are rounded; elsewhere it computes in
-        float32 (gradients within 1e-5 of the default's on an AMD EPYC), and its kernels ran an update
-        25-30 % faster than MKL's there (docs/benchmarks.md). CPU only, torch >= 2.9. False (default):
-        MKL's float32 products
+        float32 (gradients within 1e-5 of the default's on an AMD EPYC), and an update took 19-36 %
+        less time there than with MKL's products (docs/benchmarks.md). CPU only, torch >= 2.9. False
+        (default): MKL's float32 products
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
