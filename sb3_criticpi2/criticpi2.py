@@ -141,8 +141,8 @@ class CriticPI2(OffPolicyAlgorithm):
         rows keep the states the critic has to value in view while the early, failing behaviour's
         targets count less. 1 (default): every row weighs the same, as in eq. 15
     :param critic_old_age: the age, in env steps per env, past which a row weighs ``critic_old_weight``
-    :param bf16_training: let oneDNN take every matrix product of an update (the losses' forward and
-        backward passes) with bfloat16 inputs allowed (torch's ``mkldnn.matmul.fp32_precision = "bf16"``),
+    :param bf16_training: hand the matrix products of an update (the losses' forward and backward
+        passes) to oneDNN with bfloat16 inputs allowed (torch's ``mkldnn.matmul.fp32_precision = "bf16"``),
         accumulating in float32; the weights, the Adam state and the planner stay float32. Where oneDNN
         has bfloat16 kernels for it (CPUs with AMX) the inputs are rounded; elsewhere it computes in
         float32 (gradients within 1e-5 of the default's on an AMD EPYC), and an update took 19-36 %
@@ -448,6 +448,11 @@ class CriticPI2(OffPolicyAlgorithm):
                 print(f"CriticPI2: actor_value_gradient = {self.actor_value_gradient:g} from the action dimension")
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
+        if self.bf16_training and self.device.type != "cpu":  # also a model loaded onto a GPU
+            raise ValueError(
+                f"bf16_training=True is a setting of oneDNN, a CPU library; the device is {self.device} "
+                "(CriticPI2.load(..., bf16_training=False) trains a saved model there)"
+            )
         window = self.recent_window
         check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)
@@ -751,7 +756,7 @@ class CriticPI2(OffPolicyAlgorithm):
         recent_fraction = self._scheduled("recent_fraction", self.recent_fraction_schedule, high=1.0)
         if window is not None:
             self.logger.record("train/recent_fraction", recent_fraction)
-        # bf16_training: every matrix product of the update, forward and backward, through oneDNN with
+        # bf16_training: the update's matrix products, forward and backward, through oneDNN with
         # bfloat16 inputs allowed.
         with bf16_matmul(self.bf16_training):
             for step in range(gradient_steps):

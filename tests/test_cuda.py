@@ -71,3 +71,10 @@ def test_bf16_planning_is_refused_on_cuda():
 def test_bf16_training_is_refused_on_cuda():
     with pytest.raises(ValueError, match="bf16_training=True is a setting of oneDNN"):
         CriticPI2("MlpPolicy", "InvertedPendulum-v5", device="cuda", bf16_training=True)
+
+
+def test_a_model_saved_with_bf16_training_loads_onto_cuda_only_without_it(tmp_path):
+    CriticPI2("MlpPolicy", "InvertedPendulum-v5", device="cpu", bf16_training=True).save(tmp_path / "model")
+    with pytest.raises(ValueError, match="bf16_training=True is a setting of oneDNN"):
+        CriticPI2.load(tmp_path / "model", device="cuda")
+    assert CriticPI2.load(tmp_path / "model", device="cuda", bf16_training=False).bf16_training is False
