@@ -7,7 +7,8 @@ with horizon 50 and K = 1000, and SB3's DDPG, all on the same observations and i
 rounds of short blocks so machine noise hits each alike; then Critic PI2 with 1, 4 and 16 envs in
 one batched call (ms per env step), and with 16 envs again with float32 planning networks
 (``bf16_planning=False``; the default rounds the inputs of the hidden GEMMs of batches of 128
-samples or more to bfloat16 where the CPU has AMX), and the compiled planner (``compile_planner=True``)
+samples or more to bfloat16 where the CPU has AMX) and with ``bf16_planning=True`` (the same on any
+CPU; without AMX oneDNN may compute them in float32), and the compiled planner (``compile_planner=True``)
 with 1, 4, 8 and 16 envs (and 16 in float32), after a first call per batch size that compiles it, and
 Critic PI2 with other horizons (``--horizons``). Networks are
 untrained. Critic PI2's five trained IDP models of docs/results.md planned within 5 % of them, but
@@ -30,7 +31,7 @@ from torch import nn
 
 from sb3_criticpi2 import MPC, PI2, CriticPI2
 from sb3_criticpi2.planner import PlannerConfig
-from sb3_criticpi2.planning_networks import amx_available
+from sb3_criticpi2.planning_networks import amx_available, bf16_supported
 from sb3_criticpi2.provenance import write_results
 
 PAPER_RATIOS = {"pi2_h50": 78.0, "mpc_h50_k1000": 88.0}  # paper Table 3: PI2 1.09 s, MPC 1.22 s vs 0.0139 s
@@ -89,6 +90,8 @@ def main() -> None:
     }
     models.update({f"criticpi2_h{h}": CriticPI2("MlpPolicy", env_id, seed=0, horizon=h) for h in args.horizons})
     fp32 = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(bf16_planning=False))
+    # bf16_planning=True on any CPU (the default turns it on with AMX only), where torch has the flag.
+    bf16_on = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(bf16_planning=True)) if bf16_supported() else None
     # compile_planner=True with the same weights: as a user gets it (wide bfloat16 batches stay eager), and in float32.
     compiled = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(compile_planner=True))
     compiled_fp32 = CriticPI2("MlpPolicy", env_id, seed=0, policy_kwargs=dict(compile_planner=True, bf16_planning=False))
@@ -106,6 +109,8 @@ def main() -> None:
     times: dict[str, list[float]] = {name: [] for name in models}
     batched = {f"criticpi2_{n}envs_per_env": (models["criticpi2"], n) for n in (1, 4, 8, 16)}
     batched["criticpi2_16envs_fp32_per_env"] = (fp32, 16)
+    if bf16_on is not None:
+        batched["criticpi2_16envs_bf16_per_env"] = (bf16_on, 16)
     batched.update({f"criticpi2_compiled_{n}envs_per_env": (compiled, n) for n in (4, 8, 16)})
     batched["criticpi2_compiled_16envs_fp32_per_env"] = (compiled_fp32, 16)
     times.update({name: [] for name in batched})
