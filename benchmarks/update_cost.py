@@ -15,7 +15,7 @@ Example::
     python benchmarks/update_cost.py --env HalfCheetah-v5 --output benchmarks/results/update_cost.json
     python benchmarks/update_cost.py --env Hopper-v5 --sub-batches all --delays --model-delays 2
     python benchmarks/update_cost.py --env HalfCheetah-v5 --sub-batches all --delays --value-expansions 3 5
-    python benchmarks/update_cost.py --env InvertedDoublePendulum-v5 --sub-batches --delays --bf16-training
+    python benchmarks/update_cost.py --env InvertedDoublePendulum-v5 --sub-batches all --delays --bf16-training
 """
 
 import argparse

@@ -57,9 +57,11 @@ def check_bf16_supported(what: str = "bfloat16 planning") -> None:
 @contextlib.contextmanager
 def bf16_matmul(enabled: bool = True) -> Iterator[None]:
     """
-    Round the inputs of every float32 CPU matrix product inside the block to bfloat16 (oneDNN,
-    ``torch.backends.mkldnn.matmul.fp32_precision``), accumulating and returning float32, and give the
-    caller's setting back after it. Autograd's backward products inside the block are rounded too.
+    Hand the float32 CPU matrix products inside the block to oneDNN with bfloat16 inputs allowed
+    (``torch.backends.mkldnn.matmul.fp32_precision = "bf16"``; autograd's backward products too), and
+    give the caller's setting back after it. With AMX tiles oneDNN rounds the inputs to bfloat16 and
+    accumulates in float32; on a CPU without them (an AMD EPYC with AVX-512 BF16) it computes in
+    float32, within 1e-6 of MKL's products.
 
     :param enabled: False: a block that changes nothing
     :raise ValueError: where torch cannot round float32 GEMM inputs to bfloat16
