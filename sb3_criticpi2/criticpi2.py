@@ -270,14 +270,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 f"critic_old_weight must be a number in (0, 1] (1: old steps weigh as much as new), got {critic_old_weight!r}"
             )
         check_count("critic_old_age", critic_old_age, meaning="env steps per env past which a step is old")
-        if not isinstance(bf16_training, bool):
-            raise ValueError(f"bf16_training must be True or False, got {bf16_training!r}")
-        if bf16_training:
-            check_bf16_supported("bf16_training=True")
-            if get_device(device).type != "cpu":
-                raise ValueError(
-                    f"bf16_training=True is a setting of oneDNN, a CPU library; the device is {get_device(device)}"
-                )
+        check_bf16_training(bf16_training, get_device(device))
         if actor_value_gradient != "auto":
             check_number("actor_value_gradient", actor_value_gradient, meaning="0: imitation only, or 'auto'")
         check_optional_count("value_gradient_batch_size", value_gradient_batch_size, meaning="None: every row")
@@ -448,11 +441,7 @@ class CriticPI2(OffPolicyAlgorithm):
                 print(f"CriticPI2: actor_value_gradient = {self.actor_value_gradient:g} from the action dimension")
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
-        if self.bf16_training and self.device.type != "cpu":  # also a model loaded onto a GPU
-            raise ValueError(
-                f"bf16_training=True is a setting of oneDNN, a CPU library; the device is {self.device} "
-                "(CriticPI2.load(..., bf16_training=False) trains a saved model there)"
-            )
+        check_bf16_training(self.bf16_training, self.device)  # again for a loaded model, on its device
         window = self.recent_window
         check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)
@@ -1050,6 +1039,23 @@ class CriticPI2(OffPolicyAlgorithm):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], ["planner_generator_state"]
+
+
+def check_bf16_training(value: Any, device: th.device) -> None:
+    """
+    :param value: ``bf16_training``
+    :param device: the device the networks train on
+    :raise ValueError: where it is not a bool, or True where torch lacks oneDNN's flag or the device is not the CPU
+    """
+    if not isinstance(value, bool):
+        raise ValueError(f"bf16_training must be True or False, got {value!r}")
+    if value:
+        check_bf16_supported("bf16_training=True")
+        if device.type != "cpu":
+            raise ValueError(
+                f"bf16_training=True is a setting of oneDNN, a CPU library; the device is {device} "
+                "(bf16_training=False trains there; CriticPI2.load takes it too)"
+            )
 
 
 def check_number(name: str, value: Any, high: float = math.inf, meaning: str = "") -> None:
