@@ -18,7 +18,7 @@ Profile one of them with py-spy (``--only`` runs a single algorithm)::
 
 Two Critic PI2 settings beside SAC in one process::
 
-    python benchmarks/training_throughput.py --env HalfCheetah-v5 --variant bf16_training:True
+    python benchmarks/training_throughput.py --env HalfCheetah-v5 --variant bf16_training:False
 """
 
 import argparse

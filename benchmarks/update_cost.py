@@ -84,7 +84,7 @@ def main() -> None:
             alpha, size, delay, model_delay, steps, bf16 = setting
             model.actor_value_gradient, model.value_gradient_batch_size = alpha, size
             model.value_gradient_delay, model.model_delay, model.value_expansion = delay, model_delay, steps
-            model.bf16_training = bf16
+            model.bf16_training_active = bf16  # "auto" resolves per machine; each setting here says which
             start = time.perf_counter()
             model.train(args.updates, model.batch_size)
             times[setting].append(1000.0 * (time.perf_counter() - start) / args.updates)

@@ -28,7 +28,7 @@ from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_l
 from sb3_criticpi2.expectile import expectile_loss
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig, imagine_returns
-from sb3_criticpi2.planning_networks import bf16_matmul, check_bf16_supported
+from sb3_criticpi2.planning_networks import bf16_matmul, bf16_training_pays, check_bf16_supported
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
 from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
@@ -145,9 +145,12 @@ class CriticPI2(OffPolicyAlgorithm):
         passes) to oneDNN with bfloat16 inputs allowed (torch's ``mkldnn.matmul.fp32_precision = "bf16"``),
         accumulating in float32; the weights, the Adam state and the planner stay float32. Where oneDNN
         has bfloat16 kernels for it (CPUs with AMX) the inputs are rounded; elsewhere it computes in
-        float32 (gradients within 1e-5 of the default's on an AMD EPYC), and an update took 19-36 %
-        less time there than with MKL's products (docs/benchmarks.md). CPU only, torch >= 2.9. False
-        (default): MKL's float32 products
+        float32 (gradients within 1e-5 of MKL's on an AMD EPYC), and an update took 19-36 % less time
+        there than with MKL's products (docs/benchmarks.md). CPU only, torch >= 2.9. False: MKL's float32
+        products. "auto" (default): True on an AMD CPU where a probe finds oneDNN's products float32, so
+        that only the kernels change, False elsewhere
+        (:func:`sb3_criticpi2.planning_networks.bf16_training_pays`); ``bf16_training_active`` tells
+        which
     :param vtrace_steps: length of the replay sequences used for V-trace targets
     :param recent_window: with ``recent_fraction``: a share of every training batch starts in the
         newest ``recent_window`` env steps per env, so the critic values the current planner rather
@@ -221,7 +224,7 @@ class CriticPI2(OffPolicyAlgorithm):
         critic_expectile: float = 0.5,
         critic_old_weight: float = 1.0,
         critic_old_age: int = 2500,
-        bf16_training: bool = False,
+        bf16_training: bool | str = "auto",
         vtrace_steps: int = 5,
         recent_window: int | None = None,
         recent_fraction: float | Schedule = 0.5,
@@ -442,6 +445,11 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.vtrace_target not in ("actor", "behaviour"):
             raise ValueError(f"vtrace_target must be 'actor' or 'behaviour', got {self.vtrace_target!r}")
         check_bf16_training(self.bf16_training, self.device)  # again for a loaded model, on its device
+        self.bf16_training_active = (
+            bf16_training_pays(self.device) if self.bf16_training == "auto" else bool(self.bf16_training)
+        )  # resolved on the machine the model runs on, also for a loaded one
+        if self.bf16_training == "auto" and self.verbose >= 1:
+            print(f"CriticPI2: bf16_training = {self.bf16_training_active} from the CPU (oneDNN's float32 products on AMD)")
         window = self.recent_window
         check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)
@@ -747,7 +755,7 @@ class CriticPI2(OffPolicyAlgorithm):
             self.logger.record("train/recent_fraction", recent_fraction)
         # bf16_training: the update's matrix products, forward and backward, through oneDNN with
         # bfloat16 inputs allowed.
-        with bf16_matmul(self.bf16_training):
+        with bf16_matmul(self.bf16_training_active):
             for step in range(gradient_steps):
                 update = self._n_updates + step  # counted across rounds, for the delays
                 # Imagined targets read the first step only; the draw is the same for any length.
@@ -1035,7 +1043,7 @@ class CriticPI2(OffPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         # A position in this run's replay buffer: meaningless for the buffer a loaded model gets.
-        return [*super()._excluded_save_params(), "_held_out_start", "_colored_noise"]
+        return [*super()._excluded_save_params(), "_held_out_start", "_colored_noise", "bf16_training_active"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], ["planner_generator_state"]
@@ -1045,11 +1053,12 @@ def check_bf16_training(value: Any, device: th.device) -> None:
     """
     :param value: ``bf16_training``
     :param device: the device the networks train on
-    :raise ValueError: where it is not a bool, or True where torch lacks oneDNN's flag or the device is not the CPU
+    :raise ValueError: where it is not a bool or "auto", or True where torch lacks oneDNN's flag or the
+        device is not the CPU
     """
-    if not isinstance(value, bool):
-        raise ValueError(f"bf16_training must be True or False, got {value!r}")
-    if value:
+    if not isinstance(value, bool) and value != "auto":
+        raise ValueError(f"bf16_training must be True, False or 'auto', got {value!r}")
+    if value is True:
         check_bf16_supported("bf16_training=True")
         if device.type != "cpu":
             raise ValueError(

@@ -31,6 +31,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_criticpi2.provenance import cpuinfo
+
 # Batches of at least this many samples run feature-major (the hidden layers' crossover lies between 24 and 32).
 FEATURE_MAJOR_MIN_SAMPLES = 32
 
@@ -77,6 +79,39 @@ def bf16_matmul(enabled: bool = True) -> Iterator[None]:
         yield
     finally:
         matmul.fp32_precision = previous
+
+
+@functools.cache
+def onednn_keeps_float32() -> bool:
+    """
+    :return: whether oneDNN computes float32 products in float32 even with bfloat16 inputs allowed
+        (:func:`bf16_matmul`): a fixed 64 x 256 by 256 x 256 product within 1e-5 (relative) of MKL's.
+        Rounded inputs differ by about 1e-3; CPUs with AMX tiles round, an AMD EPYC with AVX-512 BF16
+        does not (6e-7). Measured once per process.
+    """
+    if not bf16_supported():
+        return False
+    generator = th.Generator().manual_seed(0)
+    x = th.randn(64, 256, generator=generator)
+    w = th.randn(256, 256, generator=generator)
+    with th.no_grad():
+        reference = F.linear(x, w)
+        with bf16_matmul():
+            product = F.linear(x, w)
+    return bool((product - reference).abs().max() <= 1e-5 * reference.abs().max())
+
+
+def bf16_training_pays(device: th.device) -> bool:
+    """
+    What ``bf16_training="auto"`` resolves to: True on an AMD CPU where oneDNN keeps the float32
+    math (:func:`onednn_keeps_float32`), so that only the kernels change. MKL takes a slower path on
+    AMD CPUs; there oneDNN's float32 products took about half its time for 256-row layers and an update
+    19-36 % less (an AMD EPYC, docs/benchmarks.md). False elsewhere: on a GPU, on Intel CPUs (where MKL's
+    kernels are its fastest, and oneDNN's are unmeasured here) and wherever oneDNN would round to bfloat16.
+
+    :param device: the device the networks train on
+    """
+    return device.type == "cpu" and cpuinfo("vendor_id") == "AuthenticAMD" and onednn_keeps_float32()
 
 
 def amx_available() -> bool:

@@ -26,23 +26,31 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip()
 
 
-def cpu_model() -> str:
-    """:return: the CPU's model name (``/proc/cpuinfo`` on Linux, else what :mod:`platform` knows)"""
+def cpuinfo(field: str) -> str:
+    """:return: a field of the first CPU in ``/proc/cpuinfo`` (Linux), ``""`` where there is none"""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.split(":", 1)[0].strip() == field:
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return ""
+
+
+def cpu_model() -> str:
+    """:return: the CPU's model name (``/proc/cpuinfo`` on Linux, else what :mod:`platform` knows)"""
+    return cpuinfo("model name") or platform.processor() or platform.machine()
 
 
 def run_record() -> dict[str, Any]:
     """
     :return: the command line, commit (with ``-dirty`` when the work tree has uncommitted changes; None
-        outside a git checkout), UTC date, CPU model and whether it has AMX tiles, torch version, torch
-        threads, Python version and platform of the running process
+        outside a git checkout), UTC date, CPU model and whether it has AMX tiles, what
+        ``bf16_training="auto"`` resolves to on it, torch version, torch threads, Python version and
+        platform of the running process
     """
+    from sb3_criticpi2.planning_networks import bf16_training_pays  # which imports this module
+
     commit = _git("rev-parse", "--short=12", "HEAD")
     if commit is not None and _git("status", "--porcelain", "--untracked-files=no"):
         commit += "-dirty"
@@ -52,6 +60,7 @@ def run_record() -> dict[str, Any]:
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "cpu": cpu_model(),
         "amx": bool(getattr(th.cpu, "_is_amx_tile_supported", lambda: False)()),
+        "bf16_training_auto": bf16_training_pays(th.device("cpu")),
         "torch": th.__version__,
         "threads": th.get_num_threads(),
         "python": platform.python_version(),

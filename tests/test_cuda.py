@@ -7,6 +7,7 @@ import torch as th
 
 from sb3_criticpi2 import MPC, PI2, CriticPI2
 from sb3_criticpi2.planner import draw_noise, plan
+from sb3_criticpi2.planning_networks import bf16_training_pays
 
 pytestmark = pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA device")
 
@@ -18,6 +19,7 @@ def test_learns_and_plans_on_cuda(tmp_path):
     model.learn(400)
     assert next(model.policy.parameters()).device.type == "cuda"
     assert model.policy.generator.device.type == "cuda"
+    assert model.bf16_training == "auto" and model.bf16_training_active is False  # oneDNN is a CPU library
     obs = model.get_env().reset()
     action, _ = model.predict(obs, deterministic=True)
     again, _ = model.predict(obs, deterministic=True)
@@ -26,6 +28,7 @@ def test_learns_and_plans_on_cuda(tmp_path):
     model.save(tmp_path / "model")
     on_cpu = CriticPI2.load(tmp_path / "model", device="cpu")
     assert on_cpu.policy.generator.device.type == "cpu"
+    assert on_cpu.bf16_training_active is bf16_training_pays(th.device("cpu"))
     # The same weights plan nearly the same action from the same noise on either device.
     assert np.allclose(on_cpu.predict(obs, deterministic=True)[0], action, atol=1e-3)
     back = CriticPI2.load(tmp_path / "model", device="cuda")
