@@ -45,8 +45,9 @@ def cpu_model() -> str:
 def run_record() -> dict[str, Any]:
     """
     :return: the command line, commit (with ``-dirty`` when the work tree has uncommitted changes; None
-        outside a git checkout), UTC date, CPU model and whether it has AMX tiles, what
-        ``bf16_training="auto"`` resolves to on it, torch version, torch threads, Python version and
+        outside a git checkout), UTC date, CPU model, family (``/proc/cpuinfo``: AMD's model name does
+        not tell an EPYC's generations apart) and the vector extension torch dispatches to, whether it
+        has AMX tiles, what ``bf16_training="auto"`` resolves to on it, torch version, torch threads, Python version and
         platform of the running process
     """
     from sb3_criticpi2.planning_networks import bf16_training_pays  # which imports this module
@@ -59,6 +60,8 @@ def run_record() -> dict[str, Any]:
         "commit": commit,
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "cpu": cpu_model(),
+        "cpu_family": cpuinfo("cpu family"),
+        "cpu_capability": th.backends.cpu.get_cpu_capability(),
         "amx": bool(getattr(th.cpu, "_is_amx_tile_supported", lambda: False)()),
         "bf16_training_auto": bf16_training_pays(th.device("cpu")),
         "torch": th.__version__,

@@ -13,9 +13,10 @@ def test_a_results_file_says_what_produced_it(tmp_path):
     content = json.loads((tmp_path / "out" / "r.json").read_text())
     assert content["rows"] == [1, 2]
     record = content["provenance"]
-    assert set(record) >= {"command", "commit", "date", "cpu", "amx", "torch", "threads"}
+    assert set(record) >= {"command", "commit", "date", "cpu", "cpu_family", "cpu_capability", "amx", "torch", "threads"}
     assert record["torch"] == th.__version__ and record["threads"] == th.get_num_threads()
     assert record["date"].endswith("+00:00")
+    assert record["cpu_capability"] == th.backends.cpu.get_cpu_capability()
 
 
 def test_the_commit_is_the_checkout_head():
