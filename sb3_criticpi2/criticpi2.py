@@ -147,8 +147,8 @@ class CriticPI2(OffPolicyAlgorithm):
         has bfloat16 kernels for it (CPUs with AMX) the inputs are rounded; elsewhere it computes in
         float32 (gradients within 1e-5 of MKL's on an AMD EPYC), and an update took 19-36 % less time
         there than with MKL's products (docs/benchmarks.md). CPU only, torch >= 2.9. False: MKL's float32
-        products. "auto" (default): True on an AMD CPU where a probe finds oneDNN's products float32, so
-        that only the kernels change, False elsewhere
+        products. "auto" (default): True on an AMD CPU with AVX-512 where a probe finds oneDNN's products
+        float32, so that only the kernels change, False elsewhere
         (:func:`sb3_criticpi2.planning_networks.bf16_training_pays`); ``bf16_training_active`` tells
         which
     :param vtrace_steps: length of the replay sequences used for V-trace targets
@@ -449,7 +449,8 @@ class CriticPI2(OffPolicyAlgorithm):
             bf16_training_pays(self.device) if self.bf16_training == "auto" else bool(self.bf16_training)
         )  # resolved on the machine the model runs on, also for a loaded one
         if self.bf16_training == "auto" and self.verbose >= 1:
-            print(f"CriticPI2: bf16_training = {self.bf16_training_active} from the CPU (oneDNN's float32 products on AMD)")
+            origin = "oneDNN's float32 products on AMD with AVX-512"
+            print(f"CriticPI2: bf16_training = {self.bf16_training_active} from the CPU ({origin})")
         window = self.recent_window
         check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)

@@ -103,15 +103,21 @@ def onednn_keeps_float32() -> bool:
 
 def bf16_training_pays(device: th.device) -> bool:
     """
-    What ``bf16_training="auto"`` resolves to: True on an AMD CPU where oneDNN keeps the float32
-    math (:func:`onednn_keeps_float32`), so that only the kernels change. MKL takes a slower path on
-    AMD CPUs; there oneDNN's float32 products took about half its time for 256-row layers and an update
-    19-36 % less (an AMD EPYC, docs/benchmarks.md). False elsewhere: on a GPU, on Intel CPUs (where MKL's
-    kernels are its fastest, and oneDNN's are unmeasured here) and wherever oneDNN would round to bfloat16.
+    What ``bf16_training="auto"`` resolves to: True on an AMD CPU with AVX-512 where oneDNN keeps the
+    float32 math (:func:`onednn_keeps_float32`), so that only the kernels change. There MKL's float32
+    GEMM took about twice oneDNN's time for 256-row layers and an update 19-36 % longer (an AMD EPYC
+    with AVX-512 BF16, docs/benchmarks.md). False elsewhere: on a GPU; on an AMD CPU with AVX2 only,
+    where the two took the same time; on Intel CPUs, where MKL's kernels are its fastest (oneDNN's are
+    unmeasured here); and wherever oneDNN would round to bfloat16.
 
     :param device: the device the networks train on
     """
-    return device.type == "cpu" and cpuinfo("vendor_id") == "AuthenticAMD" and onednn_keeps_float32()
+    return (
+        device.type == "cpu"
+        and cpuinfo("vendor_id") == "AuthenticAMD"
+        and "avx512f" in cpuinfo("flags").split()
+        and onednn_keeps_float32()
+    )
 
 
 def amx_available() -> bool:

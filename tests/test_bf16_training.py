@@ -110,18 +110,22 @@ def test_a_bad_setting_is_refused_before_the_env_is_made(value):
         CriticPI2("MlpPolicy", "NoSuchEnv-v0", bf16_training=value)
 
 
+AVX512_FLAGS = "fpu sse avx avx2 avx512f avx512bw avx512_bf16"
+
+
 @pytest.mark.parametrize(
-    "device, vendor, keeps, pays",
+    "device, vendor, flags, keeps, pays",
     [
-        ("cpu", "AuthenticAMD", True, True),
-        ("cpu", "AuthenticAMD", False, False),  # oneDNN would round: the math would change
-        ("cpu", "GenuineIntel", True, False),  # MKL's own kernels
-        ("cpu", "", True, False),  # a vendor the OS does not tell
-        ("cuda", "AuthenticAMD", True, False),
+        ("cpu", "AuthenticAMD", AVX512_FLAGS, True, True),
+        ("cpu", "AuthenticAMD", AVX512_FLAGS, False, False),  # oneDNN would round: the math would change
+        ("cpu", "AuthenticAMD", "fpu sse avx avx2 fma", True, False),  # AVX2 only: MKL's kernels are as fast
+        ("cpu", "GenuineIntel", AVX512_FLAGS, True, False),  # MKL's own kernels
+        ("cpu", "", AVX512_FLAGS, True, False),  # a vendor the OS does not tell
+        ("cuda", "AuthenticAMD", AVX512_FLAGS, True, False),
     ],
 )
-def test_auto_turns_it_on_only_on_amd_cpus_that_keep_float32(monkeypatch, device, vendor, keeps, pays):
-    monkeypatch.setattr(planning_networks, "cpuinfo", lambda field: vendor if field == "vendor_id" else "")
+def test_auto_turns_it_on_only_on_amd_avx512_cpus_that_keep_float32(monkeypatch, device, vendor, flags, keeps, pays):
+    monkeypatch.setattr(planning_networks, "cpuinfo", lambda field: {"vendor_id": vendor, "flags": flags}.get(field, ""))
     monkeypatch.setattr(planning_networks, "onednn_keeps_float32", lambda: keeps)
     assert bf16_training_pays(th.device(device)) is pays
 
