@@ -6,6 +6,7 @@ import numbers
 import os
 import pathlib
 import time
+import warnings
 import zipfile
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
@@ -28,7 +29,7 @@ from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_l
 from sb3_criticpi2.expectile import expectile_loss
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig, imagine_returns
-from sb3_criticpi2.planning_networks import bf16_matmul, bf16_training_pays, check_bf16_supported
+from sb3_criticpi2.planning_networks import bf16_matmul, bf16_training_pays, check_bf16_supported, onednn_bf16_path
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
 from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
@@ -147,8 +148,8 @@ class CriticPI2(OffPolicyAlgorithm):
         has bfloat16 kernels for it (CPUs with AMX) the inputs are rounded; elsewhere it computes in
         float32 (gradients within 1e-5 of MKL's on an AMD EPYC), and an update took 19-36 % less time
         there than with MKL's products (docs/benchmarks.md). CPU only, torch >= 2.9. False: MKL's float32
-        products. "auto" (default): True on an AMD CPU with AVX-512 where a probe finds oneDNN's products
-        float32, so that only the kernels change, False elsewhere
+        products. "auto" (default): True on an AMD CPU where torch hands the products to oneDNN (AVX-512)
+        and a probe finds them float32, so that only the kernels change, False elsewhere
         (:func:`sb3_criticpi2.planning_networks.bf16_training_pays`); ``bf16_training_active`` tells
         which
     :param vtrace_steps: length of the replay sequences used for V-trace targets
@@ -451,6 +452,12 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.bf16_training == "auto" and self.verbose >= 1:
             origin = "oneDNN's float32 products on AMD with AVX-512"
             print(f"CriticPI2: bf16_training = {self.bf16_training_active} from the CPU ({origin})")
+        if self.bf16_training is True and self.device.type == "cpu" and not onednn_bf16_path():
+            warnings.warn(
+                "bf16_training=True changes nothing on this CPU: torch hands float32 products to oneDNN only "
+                "with AVX-512 or AMX, so an update keeps MKL's float32 products",
+                stacklevel=2,
+            )
         window = self.recent_window
         check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)

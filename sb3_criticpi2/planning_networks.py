@@ -81,6 +81,20 @@ def bf16_matmul(enabled: bool = True) -> Iterator[None]:
         matmul.fp32_precision = previous
 
 
+def onednn_bf16_path() -> bool:
+    """
+    :return: whether torch hands float32 CPU products to oneDNN under :func:`bf16_matmul` on this CPU
+        (torch's own check, ``torch.ops.mkldnn._is_mkldnn_bf16_supported``: AVX-512 or AMX on x86).
+        Where it does not (an AMD EPYC with AVX2 only), the flag leaves MKL's products, bit for bit.
+    """
+    if not bf16_supported():
+        return False
+    try:
+        return bool(th.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a torch build without the check
+        return False
+
+
 @functools.cache
 def onednn_keeps_float32() -> bool:
     """
@@ -103,21 +117,17 @@ def onednn_keeps_float32() -> bool:
 
 def bf16_training_pays(device: th.device) -> bool:
     """
-    What ``bf16_training="auto"`` resolves to: True on an AMD CPU with AVX-512 where oneDNN keeps the
-    float32 math (:func:`onednn_keeps_float32`), so that only the kernels change. There MKL's float32
-    GEMM took about twice oneDNN's time for 256-row layers and an update 19-36 % longer (an AMD EPYC
-    with AVX-512 BF16, docs/benchmarks.md). False elsewhere: on a GPU; on an AMD CPU with AVX2 only,
-    where the two took the same time; on Intel CPUs, where MKL's kernels are its fastest (oneDNN's are
-    unmeasured here); and wherever oneDNN would round to bfloat16.
+    What ``bf16_training="auto"`` resolves to: True on an AMD CPU where torch hands the products to
+    oneDNN (:func:`onednn_bf16_path`) and oneDNN keeps the float32 math (:func:`onednn_keeps_float32`),
+    so that only the kernels change. There MKL's float32 GEMM took about twice oneDNN's time for
+    256-row layers and an update 19-36 % longer (an AMD EPYC with AVX-512 BF16, docs/benchmarks.md).
+    False elsewhere: on a GPU; on a CPU without torch's oneDNN path (AVX2 only), where the flag would
+    change nothing; on Intel CPUs, where MKL's kernels are its fastest (oneDNN's are unmeasured here);
+    and wherever oneDNN would round to bfloat16.
 
     :param device: the device the networks train on
     """
-    return (
-        device.type == "cpu"
-        and cpuinfo("vendor_id") == "AuthenticAMD"
-        and "avx512f" in cpuinfo("flags").split()
-        and onednn_keeps_float32()
-    )
+    return device.type == "cpu" and cpuinfo("vendor_id") == "AuthenticAMD" and onednn_bf16_path() and onednn_keeps_float32()
 
 
 def amx_available() -> bool:

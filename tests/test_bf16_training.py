@@ -5,7 +5,13 @@ import torch as th
 from fast_settings import FAST
 
 from sb3_criticpi2 import CriticPI2, criticpi2, planning_networks
-from sb3_criticpi2.planning_networks import bf16_matmul, bf16_supported, bf16_training_pays, onednn_keeps_float32
+from sb3_criticpi2.planning_networks import (
+    bf16_matmul,
+    bf16_supported,
+    bf16_training_pays,
+    onednn_bf16_path,
+    onednn_keeps_float32,
+)
 
 needs_flag = pytest.mark.skipif(not bf16_supported(), reason="oneDNN's matmul precision flag needs torch >= 2.9")
 
@@ -32,6 +38,7 @@ def test_an_update_runs_with_bf16_allowed_and_planning_does_not(monkeypatch, set
     # (or "auto" on this machine) asks for it, never while the planner acts in collection, and the caller's
     # setting is back after learn.
     monkeypatch.setattr(criticpi2, "bf16_training_pays", lambda device: pays)
+    monkeypatch.setattr(criticpi2, "onednn_bf16_path", lambda: True)  # no warning on a CPU without it
     model = CriticPI2("MlpPolicy", "Pendulum-v1", bf16_training=setting, seed=0, **FAST)
     assert model.bf16_training == setting and model.bf16_training_active is active
     seen = {"train": set(), "plan": set()}
@@ -110,24 +117,44 @@ def test_a_bad_setting_is_refused_before_the_env_is_made(value):
         CriticPI2("MlpPolicy", "NoSuchEnv-v0", bf16_training=value)
 
 
-AVX512_FLAGS = "fpu sse avx avx2 avx512f avx512bw avx512_bf16"
-
-
 @pytest.mark.parametrize(
-    "device, vendor, flags, keeps, pays",
+    "device, vendor, path, keeps, pays",
     [
-        ("cpu", "AuthenticAMD", AVX512_FLAGS, True, True),
-        ("cpu", "AuthenticAMD", AVX512_FLAGS, False, False),  # oneDNN would round: the math would change
-        ("cpu", "AuthenticAMD", "fpu sse avx avx2 fma", True, False),  # AVX2 only: MKL's kernels are as fast
-        ("cpu", "GenuineIntel", AVX512_FLAGS, True, False),  # MKL's own kernels
-        ("cpu", "", AVX512_FLAGS, True, False),  # a vendor the OS does not tell
-        ("cuda", "AuthenticAMD", AVX512_FLAGS, True, False),
+        ("cpu", "AuthenticAMD", True, True, True),
+        ("cpu", "AuthenticAMD", True, False, False),  # oneDNN would round: the math would change
+        ("cpu", "AuthenticAMD", False, True, False),  # AVX2 only: torch keeps MKL's products anyway
+        ("cpu", "GenuineIntel", True, True, False),  # MKL's own kernels
+        ("cpu", "", True, True, False),  # a vendor the OS does not tell
+        ("cuda", "AuthenticAMD", True, True, False),
     ],
 )
-def test_auto_turns_it_on_only_on_amd_avx512_cpus_that_keep_float32(monkeypatch, device, vendor, flags, keeps, pays):
-    monkeypatch.setattr(planning_networks, "cpuinfo", lambda field: {"vendor_id": vendor, "flags": flags}.get(field, ""))
+def test_auto_turns_it_on_only_on_amd_cpus_where_onednn_computes_float32(monkeypatch, device, vendor, path, keeps, pays):
+    monkeypatch.setattr(planning_networks, "cpuinfo", lambda field: vendor if field == "vendor_id" else "")
+    monkeypatch.setattr(planning_networks, "onednn_bf16_path", lambda: path)
     monkeypatch.setattr(planning_networks, "onednn_keeps_float32", lambda: keeps)
     assert bf16_training_pays(th.device(device)) is pays
+
+
+@needs_flag
+def test_the_flag_changes_the_products_only_where_torch_has_the_onednn_path():
+    # Where torch's check says no (AVX2 only), MKL computes the product under the flag, bit for bit; where it
+    # says yes, oneDNN does, which rounds differently (6e-7 on an AMD EPYC with AVX-512, ~1e-3 with AMX).
+    generator = th.Generator().manual_seed(0)
+    x, w = th.randn(64, 256, generator=generator), th.randn(256, 256, generator=generator)
+    with th.no_grad():
+        reference = th.nn.functional.linear(x, w)
+        with bf16_matmul():
+            product = th.nn.functional.linear(x, w)
+    assert th.equal(product, reference) is not onednn_bf16_path()
+
+
+@pytest.mark.parametrize("setting, warns", [(True, True), ("auto", False), (False, False)])
+def test_true_warns_where_it_would_change_nothing(monkeypatch, recwarn, setting, warns):
+    monkeypatch.setattr(criticpi2, "onednn_bf16_path", lambda: False)
+    monkeypatch.setattr(criticpi2, "check_bf16_training", lambda value, device: None)  # any torch
+    CriticPI2("MlpPolicy", "Pendulum-v1", bf16_training=setting, seed=0, **FAST)
+    messages = [str(w.message) for w in recwarn if "bf16_training=True changes nothing" in str(w.message)]
+    assert len(messages) == (1 if warns else 0)
 
 
 @needs_flag
