@@ -47,8 +47,8 @@ def run_record() -> dict[str, Any]:
     :return: the command line, commit (with ``-dirty`` when the work tree has uncommitted changes; None
         outside a git checkout), UTC date, CPU model, family (``/proc/cpuinfo``: AMD's model name does
         not tell an EPYC's generations apart) and the vector extension torch dispatches to, whether it
-        has AMX tiles, what ``bf16_training="auto"`` resolves to on it, torch version, torch threads, Python version and
-        platform of the running process
+        has AMX tiles, what ``bf16_training="auto"`` resolves to on it, torch version, torch threads,
+        Python version and platform of the running process
     """
     from sb3_criticpi2.planning_networks import bf16_training_pays  # which imports this module
 
