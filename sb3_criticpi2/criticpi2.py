@@ -6,7 +6,6 @@ import numbers
 import os
 import pathlib
 import time
-import warnings
 import zipfile
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
@@ -29,7 +28,7 @@ from sb3_criticpi2.discount import auto_arguments, discount_for_limit, episode_l
 from sb3_criticpi2.expectile import expectile_loss
 from sb3_criticpi2.exploration import exploration_noise_for_limit
 from sb3_criticpi2.planner import PlannerConfig, imagine_returns
-from sb3_criticpi2.planning_networks import bf16_matmul, bf16_training_pays, check_bf16_supported, onednn_bf16_path
+from sb3_criticpi2.planning_networks import bf16_matmul, bf16_training_pays, check_bf16_supported, warn_without_onednn_path
 from sb3_criticpi2.policies import CriticPI2Policy, gaussian_log_prob
 from sb3_criticpi2.rewards import KNOWN_TASKS, RewardFn, TerminationFn
 from sb3_criticpi2.value_gradient import value_gradient_for_action_dim
@@ -452,12 +451,8 @@ class CriticPI2(OffPolicyAlgorithm):
         if self.bf16_training == "auto" and self.verbose >= 1:
             origin = "oneDNN's float32 products on AMD with AVX-512"
             print(f"CriticPI2: bf16_training = {self.bf16_training_active} from the CPU ({origin})")
-        if self.bf16_training is True and self.device.type == "cpu" and not onednn_bf16_path():
-            warnings.warn(
-                "bf16_training=True changes nothing on this CPU: torch hands float32 products to oneDNN only "
-                "with AVX-512 or AMX, so an update keeps MKL's float32 products",
-                stacklevel=2,
-            )
+        if self.bf16_training is True and self.device.type == "cpu":
+            warn_without_onednn_path("bf16_training=True", keeps="an update")
         window = self.recent_window
         check_optional_count("recent_window", window, meaning="env steps per env; None: no window")
         self.recent_fraction_schedule = _schedule("recent_fraction", self.recent_fraction, high=1.0)

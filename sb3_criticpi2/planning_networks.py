@@ -23,6 +23,7 @@ N = 512, with a relative error of ~2.4e-3 (random inputs).
 
 import contextlib
 import functools
+import warnings
 from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
@@ -63,7 +64,8 @@ def bf16_matmul(enabled: bool = True) -> Iterator[None]:
     (``torch.backends.mkldnn.matmul.fp32_precision = "bf16"``; autograd's backward products too), and
     give the caller's setting back after it. With AMX tiles oneDNN rounds the inputs to bfloat16 and
     accumulates in float32; on a CPU without them (an AMD EPYC with AVX-512 BF16) it computes in
-    float32, within 1e-6 of MKL's products.
+    float32, within 1e-6 of MKL's products; without AVX-512 either, torch keeps MKL's products
+    (:func:`onednn_bf16_path`).
 
     :param enabled: False: a block that changes nothing
     :raise ValueError: where torch cannot round float32 GEMM inputs to bfloat16
@@ -93,6 +95,22 @@ def onednn_bf16_path() -> bool:
         return bool(th.ops.mkldnn._is_mkldnn_bf16_supported())
     except (AttributeError, RuntimeError):  # a torch build without the check
         return False
+
+
+def warn_without_onednn_path(what: str, keeps: str) -> None:
+    """
+    Warn that a setting asking for oneDNN's products changes nothing where torch keeps MKL's
+    (:func:`onednn_bf16_path`), instead of passing silently.
+
+    :param what: the setting, for the message (``"bf16_training=True"``)
+    :param keeps: what keeps MKL's products, for the message (``"an update"``)
+    """
+    if not onednn_bf16_path():
+        warnings.warn(
+            f"{what} changes nothing on this CPU: torch hands float32 products to oneDNN only with AVX-512 or "
+            f"AMX, so {keeps} keeps MKL's float32 products",
+            stacklevel=3,
+        )
 
 
 @functools.cache

@@ -3,7 +3,6 @@
 import contextlib
 import hashlib
 import logging
-import warnings
 from typing import Any
 
 import numpy as np
@@ -21,7 +20,7 @@ from sb3_criticpi2.planning_networks import (
     amx_available,
     check_bf16_supported,
     flush_denormals,
-    onednn_bf16_path,
+    warn_without_onednn_path,
 )
 from sb3_criticpi2.rewards import KnownTask, OutcomeFn, RewardFn, TerminationFn
 
@@ -477,12 +476,7 @@ class CriticPI2Policy(BasePolicy):
             raise ValueError(f"bf16_planning must be True, False or None (where the CPU has AMX), got {value!r}")
         if value:
             check_bf16_supported("bf16_planning=True")  # before any planning
-            if not onednn_bf16_path():
-                warnings.warn(
-                    "bf16_planning=True changes nothing on this CPU: torch hands float32 products to oneDNN only "
-                    "with AVX-512 or AMX, so planning keeps MKL's float32 products",
-                    stacklevel=2,
-                )
+            warn_without_onednn_path("bf16_planning=True", keeps="planning")
         self._bf16_planning = None if value is None else bool(value)
 
     def _count_optimizer_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:

@@ -38,7 +38,7 @@ def test_an_update_runs_with_bf16_allowed_and_planning_does_not(monkeypatch, set
     # (or "auto" on this machine) asks for it, never while the planner acts in collection, and the caller's
     # setting is back after learn.
     monkeypatch.setattr(criticpi2, "bf16_training_pays", lambda device: pays)
-    monkeypatch.setattr(criticpi2, "onednn_bf16_path", lambda: True)  # no warning on a CPU without it
+    monkeypatch.setattr(planning_networks, "onednn_bf16_path", lambda: True)  # no warning on a CPU without it
     model = CriticPI2("MlpPolicy", "Pendulum-v1", bf16_training=setting, seed=0, **FAST)
     assert model.bf16_training == setting and model.bf16_training_active is active
     seen = {"train": set(), "plan": set()}
@@ -150,7 +150,7 @@ def test_the_flag_changes_the_products_only_where_torch_has_the_onednn_path():
 
 @pytest.mark.parametrize("setting, warns", [(True, True), ("auto", False), (False, False)])
 def test_true_warns_where_it_would_change_nothing(monkeypatch, recwarn, setting, warns):
-    monkeypatch.setattr(criticpi2, "onednn_bf16_path", lambda: False)
+    monkeypatch.setattr(planning_networks, "onednn_bf16_path", lambda: False)
     monkeypatch.setattr(criticpi2, "check_bf16_training", lambda value, device: None)  # any torch
     CriticPI2("MlpPolicy", "Pendulum-v1", bf16_training=setting, seed=0, **FAST)
     messages = [str(w.message) for w in recwarn if "bf16_training=True changes nothing" in str(w.message)]

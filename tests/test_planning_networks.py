@@ -3,7 +3,7 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_criticpi2 import CriticPI2, policies
+from sb3_criticpi2 import CriticPI2, planning_networks, policies
 from sb3_criticpi2.planning_networks import (
     BF16_MIN_SAMPLES,
     FEATURE_MAJOR_MIN_SAMPLES,
@@ -238,7 +238,7 @@ def test_flushing_denormals_leaves_a_plan_without_them_bitwise_alone():
 def test_bf16_planning_true_warns_where_it_would_change_nothing(monkeypatch, recwarn):
     # Without torch's oneDNN path (AVX2 only) the flag leaves MKL's products: True says so instead of
     # passing silently; None and False do not warn.
-    monkeypatch.setattr(policies, "onednn_bf16_path", lambda: False)
+    monkeypatch.setattr(planning_networks, "onednn_bf16_path", lambda: False)
     monkeypatch.setattr(policies, "check_bf16_supported", lambda what: None)  # any torch
     space = spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (1,))
     for value in (None, False):
